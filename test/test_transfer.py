@@ -7,6 +7,7 @@ import scipy.signal
 
 from washout_ros.core.errors import ConfigError
 from washout_ros.core.lti import StateSpaceFilter
+from washout_ros.core.perception import simulator_head_motion_system
 from washout_ros.core.transfer import derivative_system, transfer, transfer_matrices
 
 G_WORLD = np.array([0.0, 0.0, -9.80665])
@@ -72,9 +73,32 @@ def test_angular_acceleration_estimate_has_the_derivative_frequency_response():
         expected = np.abs(h) * np.sin(wf * t + np.angle(h))
         late = t > 2.0
         assert_allclose(y[late], expected[late], atol=1e-3 * np.abs(h))
-        # and against scipy.signal.lsim of the same transfer function
-        ref = scipy.signal.lsim(([1.0, 0.0], [tau, 1.0]), u, t)[1]
+        # and against scipy's bilinear (Tustin) discretisation of the same transfer function
+        num, den, _ = scipy.signal.cont2discrete(([1.0, 0.0], [tau, 1.0]), 1.0 / rate,
+                                                 method='bilinear')
+        zi = scipy.signal.lfiltic(num.ravel(), den, [0.0], [0.0])
+        ref = scipy.signal.lfilter(num.ravel(), den, u, zi=zi)[0]
         assert_allclose(y, ref, atol=1e-9 * wf)
+
+
+@pytest.mark.parametrize('rate', [100.0, 1000.0])
+def test_band_limited_derivatives_read_a_smooth_signal_right_at_any_rate(rate):
+    # Under FOH, s^2 / (tau s + 1)^2 with tau near the sample interval read a 0.5 Hz sine 12 %
+    # low at 100 Hz (the curvature of the piecewise-linear input sits at the samples). The
+    # trapezoidal rule must give the continuous response to within the warping, ~(w h)^2 / 12.
+    cutoff = 20.0
+    tau = 1 / (2 * np.pi * cutoff)
+    t = np.arange(0.0, 20.0, 1.0 / rate)
+    wf = np.pi
+    u = np.sin(wf * t)
+    second = simulator_head_motion_system(1, cutoff)   # outputs: s^2/(tau s+1)^2 ..., s/(.)
+    y = StateSpaceFilter(second).run(np.full(t.size, int(round(1e9 / rate))),
+                                     np.column_stack([u, u, u, u, u, u]))
+    late = t > 5.0
+    for col, order in ((0, 2), (3, 1)):
+        h = (1j * wf) ** order / (1j * wf * tau + 1) ** order
+        expected = np.abs(h) * np.sin(wf * t + np.angle(h))
+        assert_allclose(y[late, col], expected[late], atol=3e-3 * np.abs(h))
 
 
 def test_derivative_cutoff_must_be_positive():

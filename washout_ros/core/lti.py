@@ -24,6 +24,16 @@ what ``scipy.signal.lsim`` computes for sampled input, and because ``h`` is an a
 step it handles irregular sample times (stamps from a bag) without approximation. The state kept
 between samples is the physical state ``x`` plus the previous input, so the update is causal.
 
+Band-limited derivatives are the exception (``ContinuousSystem.method = 'tustin'``): their
+time constant is close to the sample interval, and under FOH the curvature of the
+piecewise-linear input sits at the samples, where a derivative reads it biased: the double
+derivative ``s^2 / (tau s + 1)^2`` of a smooth signal reads low by the factor
+:math:`x^2 e^{-x} / (1 - e^{-x})^2`, ``x = h / tau`` (12 % with a 20 Hz corner at 100 Hz).
+They use the trapezoidal (Tustin) rule instead, :math:`(I - Ah/2)\\,x_{k+1} = (I + Ah/2)\\,x_k
++ \\frac h2 B (u_k + u_{k+1})`, which has the same form (so the same kernels), is exact in steady
+state for quadratic input and maps ``s`` to :math:`\\frac 2h \\frac{z-1}{z+1}` (what
+``scipy.signal.cont2discrete(method='bilinear')`` computes).
+
 Matrices are cached per interval, keyed by the interval in integer nanoseconds (the resolution
 of a ROS time stamp).
 """
@@ -39,8 +49,11 @@ from washout_ros.core.errors import ConfigError, InputError
 
 __all__ = [
     'ContinuousSystem', 'DiscreteStep', 'discretize', 'DiscretizationCache', 'StateSpaceFilter',
-    'ss_run', 'foh_sample', 'dt_to_ns',
+    'ss_run', 'foh_sample', 'dt_to_ns', 'METHODS',
 ]
+
+#: Discretisation methods of :class:`ContinuousSystem` (module docstring).
+METHODS = ('foh', 'tustin')
 
 
 @dataclass(frozen=True)
@@ -53,12 +66,16 @@ class ContinuousSystem:
     B : ndarray, shape (n, m)
     C : ndarray, shape (p, n)
     D : ndarray, shape (p, m)
+    method : str
+        Discretisation: ``'foh'`` (exact first-order hold, the default) or ``'tustin'``
+        (trapezoidal; for band-limited derivatives, see the module docstring).
     """
 
     A: np.ndarray
     B: np.ndarray
     C: np.ndarray
     D: np.ndarray
+    method: str = 'foh'
 
     def __post_init__(self):
         a, b, c, d = (np.atleast_2d(np.asarray(v, dtype=float)) for v in
@@ -72,6 +89,8 @@ class ContinuousSystem:
             if not np.all(np.isfinite(v)):
                 raise ConfigError(f'state-space matrix {name} has NaN or Inf entries')
             object.__setattr__(self, name, v)
+        if self.method not in METHODS:
+            raise ConfigError(f'discretisation method {self.method!r} is not one of {METHODS}')
 
     @property
     def n_states(self):
@@ -86,19 +105,25 @@ class ContinuousSystem:
         return self.C.shape[0]
 
     @classmethod
-    def from_tf(cls, num, den):
+    def from_tf(cls, num, den, method='foh'):
         """SISO system from transfer-function coefficients (highest power first)."""
         import scipy.signal
         a, b, c, d = scipy.signal.tf2ss(num, den)
-        return cls(a, b, c, d)
+        return cls(a, b, c, d, method)
 
     @classmethod
     def block_diag(cls, systems):
-        """Independent systems side by side: inputs, states and outputs are concatenated."""
+        """Independent systems side by side: inputs, states and outputs are concatenated.
+
+        All must share one discretisation method.
+        """
+        methods = {s.method for s in systems}
+        if len(methods) != 1:
+            raise ConfigError(f'block_diag of systems with different methods {sorted(methods)}')
         return cls(scipy.linalg.block_diag(*[s.A for s in systems]),
                    scipy.linalg.block_diag(*[s.B for s in systems]),
                    scipy.linalg.block_diag(*[s.C for s in systems]),
-                   scipy.linalg.block_diag(*[s.D for s in systems]))
+                   scipy.linalg.block_diag(*[s.D for s in systems]), methods.pop())
 
     def steady_state(self, u):
         """State held by a constant input ``u`` (``A x + B u = 0``); needs ``A`` invertible."""
@@ -111,7 +136,7 @@ class ContinuousSystem:
 
 @dataclass(frozen=True)
 class DiscreteStep:
-    """Matrices of one FOH sample interval: ``x+ = Phi x + P u + Q u+``."""
+    """Matrices of one sample interval: ``x+ = Phi x + P u + Q u+``."""
 
     Phi: np.ndarray
     P: np.ndarray
@@ -119,11 +144,18 @@ class DiscreteStep:
 
 
 def discretize(system, dt):
-    """FOH matrices of ``system`` for one interval of ``dt`` seconds (see module docstring)."""
+    """Matrices of ``system`` for one interval of ``dt`` seconds, by ``system.method``."""
     dt = float(dt)
     if not (np.isfinite(dt) and dt > 0.0):
         raise InputError(f'sample interval must be a positive finite number of seconds, got {dt}')
     n, m = system.n_states, system.n_inputs
+    if system.method == 'tustin':
+        half = 0.5 * dt * system.A
+        lhs = np.eye(n) - half
+        phi = np.linalg.solve(lhs, np.eye(n) + half)
+        p = np.linalg.solve(lhs, 0.5 * dt * system.B)
+        return DiscreteStep(np.ascontiguousarray(phi), np.ascontiguousarray(p),
+                            np.ascontiguousarray(p.copy()))
     aug = np.zeros((n + 2 * m, n + 2 * m))
     aug[:n, :n] = system.A * dt
     aug[:n, n:n + m] = system.B * dt
@@ -142,7 +174,7 @@ def dt_to_ns(dt_s):
 
 
 class DiscretizationCache:
-    """FOH matrices of one system for each interval seen, keyed by integer nanoseconds.
+    """Discrete matrices of one system for each interval seen, keyed by integer nanoseconds.
 
     Regularly sampled input needs one entry; jittery stamps a handful. The least recently used
     entry is dropped beyond ``max_entries``.

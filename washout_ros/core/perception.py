@@ -21,7 +21,8 @@ In the simulator
     component of the tilt is felt as specific force; the platform's body angular velocity from
     the Euler angles and their rates. Derivatives use the band-limited derivative
     ``s / (tau s + 1)`` (twice for acceleration), so a rate-limited corner of the commanded
-    motion does not produce an unbounded spike, discretised exactly (FOH) per stamp interval.
+    motion does not produce an unbounded spike, discretised by the trapezoidal rule per stamp
+    interval (:mod:`washout_ros.core.lti` says why not FOH).
 
 Both sides run the same vestibular model, so vehicle and simulator perception are comparable
 sample by sample; :mod:`washout_ros.core.fidelity` compares them.
@@ -102,7 +103,7 @@ def simulator_head_motion_system(n_heads, cutoff_hz):
     ``s / (tau s + 1)``.
     """
     tau = 1.0 / (2.0 * np.pi * float(cutoff_hz))
-    second = ContinuousSystem.from_tf([1.0, 0.0, 0.0], [tau * tau, 2.0 * tau, 1.0])
+    second = ContinuousSystem.from_tf([1.0, 0.0, 0.0], [tau * tau, 2.0 * tau, 1.0], 'tustin')
     first = derivative_system(cutoff_hz, 1)
     return ContinuousSystem.block_diag([second] * (3 * n_heads) + [first] * 3)
 

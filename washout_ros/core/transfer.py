@@ -94,7 +94,11 @@ def transfer_matrices(angular_velocity, angular_acceleration):
 
 
 def derivative_system(cutoff_hz, n_axes=3):
-    """Band-limited derivative ``s / (tau s + 1)`` per axis, ``tau = 1 / (2 pi cutoff_hz)``."""
+    """Band-limited derivative ``s / (tau s + 1)`` per axis, ``tau = 1 / (2 pi cutoff_hz)``.
+
+    Discretised by the trapezoidal rule (:mod:`washout_ros.core.lti`): ``tau`` is close to the
+    sample interval, where FOH reads the derivative of a smooth signal late and low.
+    """
     cutoff_hz = float(cutoff_hz)
     if not (np.isfinite(cutoff_hz) and cutoff_hz > 0.0):
         raise ConfigError('transfer.angular_acceleration_cutoff_hz must be a positive number of '
@@ -102,4 +106,4 @@ def derivative_system(cutoff_hz, n_axes=3):
     tau = 1.0 / (2.0 * np.pi * cutoff_hz)
     eye = np.eye(n_axes)
     # e' = (u - e) / tau is a first-order low-pass; the derivative estimate is (u - e) / tau.
-    return ContinuousSystem(-eye / tau, eye / tau, -eye / tau, eye / tau)
+    return ContinuousSystem(-eye / tau, eye / tau, -eye / tau, eye / tau, 'tustin')

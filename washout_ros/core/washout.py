@@ -182,7 +182,7 @@ def _rotation_system(scale, wn, zeta):
 
 
 def _permute_outputs(system, order):
-    return ContinuousSystem(system.A, system.B, system.C[order], system.D[order])
+    return ContinuousSystem(system.A, system.B, system.C[order], system.D[order], system.method)
 
 
 def washout_system(params):
