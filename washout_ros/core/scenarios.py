@@ -10,6 +10,9 @@ vehicle's own pitch in Fig. 6, and neither do we).
 - ``launch_brake``, ``lane_change``, ``slalom_rough``: realistic manoeuvres, driver commands
   through :class:`washout_ros.core.vehicle.VehicleModel` (physically consistent: gravity through
   the body's pitch and roll, centripetal term); ``slalom_rough`` adds seeded road roughness.
+- ``hull_rocking``: the hull rocking at rest on its suspension (roll 0.8 Hz, pitch 1.1 Hz, yaw
+  1.3 Hz, faded in over 2 s), gravity through the hull's attitude to first order: rotation cues
+  with their lever arms and nothing else (used to test who sits at the washout position).
 - ``fig6``: the same step plus a pitch angular acceleration of +2 deg/s^2 over 2-5.5 s,
   -2 deg/s^2 over 5.5-12.5 s and +2 deg/s^2 over 12.5-16 s (paper Fig. 6). The pitch rate is the
   exact integral: a triangle peaking at +/-7 deg/s, back to zero at 16 s. "Positive" is taken about
@@ -95,7 +98,27 @@ def fig6(rate_hz=100.0, duration_s=20.0):
                     '+2/-2/+2 deg/s^2 over 2-5.5/5.5-12.5/12.5-16 s')
 
 
-SCENARIOS = {'fig5': fig5, 'fig6': fig6}
+def hull_rocking(rate_hz=100.0, duration_s=20.0):
+    t = _time(rate_hz, duration_s)
+    amplitude = np.array([0.08, 0.10, 0.06])         # rad/s: roll, pitch, yaw
+    freq = 2 * np.pi * np.array([0.8, 1.1, 1.3])     # rad/s
+    phase = np.array([0.0, 1.0, 2.0])
+    fade = np.minimum(t / 2.0, 1.0)[:, None]
+    d_fade = (t < 2.0)[:, None] / 2.0
+    arg = freq * t[:, None] + phase
+    w = fade * amplitude * np.sin(arg)
+    dw = fade * amplitude * freq * np.cos(arg) + d_fade * amplitude * np.sin(arg)
+    angle = np.concatenate([np.zeros((1, 3)),
+                            np.cumsum(0.5 * (w[1:] + w[:-1]) * np.diff(t)[:, None], axis=0)])
+    g = STANDARD_GRAVITY
+    f = np.column_stack([-g * np.sin(angle[:, 1]), g * np.sin(angle[:, 0]),
+                         g * np.cos(angle[:, 0]) * np.cos(angle[:, 1])])
+    return Scenario('hull_rocking', t, f, w, dw,
+                    'hull rocking at rest: roll 0.8 Hz, pitch 1.1 Hz, yaw 1.3 Hz (0.08, 0.10, '
+                    '0.06 rad/s), gravity through the attitude')
+
+
+SCENARIOS = {'fig5': fig5, 'fig6': fig6, 'hull_rocking': hull_rocking}
 
 
 def scenario_names():

@@ -426,10 +426,13 @@ class WashoutFilter:
     commands the motion of the point ``W`` of the cabin that stands for ``r_w``, and the platform
     centre ``C`` follows rigidly, ``C = W - (R - I) d`` with ``d = r_w - platform_centre`` (the
     offset of ``W`` from ``C``, platform frame), ``v_C = v_W - w x (R d)``. An occupant sitting
-    at ``W`` thus feels the filtered vehicle motion at their own head, without the lever arm of
-    the platform's rotation about its centre; the paper's premise (section 2.2) that who sits at
-    the washout position is reproduced best follows. With ``r_w`` at the platform centre
-    (``d = 0``, the paper's common washout position) the two readings coincide.
+    at ``W`` thus feels the translational rendering of the vehicle motion at their own head,
+    without the lever arm of the platform's rotation about its centre; with ideal filters every
+    occupant feels the exact motion whatever ``r_w`` is. Whether the occupant at ``W`` is the
+    best reproduced (the paper's premise, section 2.2) depends on the tuning: see README, "Who
+    sits at the washout position", and ``test/test_premise.py``. With ``r_w`` at the platform
+    centre (``d = 0``, the paper's common washout position) this and the reading of the paper's
+    step 5 (the platform rotating about its centre) coincide.
     """
 
     def __init__(self, params=None, washout_position=(0.0, 0.0, 0.0), platform_centre=None):
