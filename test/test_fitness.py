@@ -75,6 +75,24 @@ def test_common_position_scores_sum_of_weights_plus_barrier(single):
     assert 0.0 < terms['barrier'][0] < 0.1
 
 
+def test_angular_term_runs_the_canals_and_matches_simulate(spaag, fig6):
+    # With angular_weight 0 the kernel leaves the body rates and canals out (mse_w is NaN);
+    # with a weight it computes them, and both agree with the simulate() path.
+    x = spaag.platform_centre_m + np.array([0.4, -0.2, 0.3])
+    plain = WashoutFitness(spaag, [fig6], mode='multi', task='fire')
+    assert np.isnan(plain.raw_metrics(x[None])['gunner']['mse_w'][0])
+    angular = WashoutFitness(spaag, [fig6], mode='multi', task='fire', angular_weight=2.0)
+    raw = angular.raw_metrics(x[None])
+    res = simulate(spaag, *fig6, x)
+    for name in ('driver', 'commander', 'gunner'):
+        assert_allclose(raw[name]['mse_w'][0], res.fidelity[name].mse_angular_velocity,
+                        rtol=1e-10)
+        assert_allclose(raw[name]['mse_f'][0], res.fidelity[name].mse_specific_force,
+                        rtol=1e-10)
+    assert_allclose(angular(x[None])[0], angular.reference(x), rtol=1e-10)
+    assert not np.isclose(angular(x[None])[0], plain(x[None])[0], rtol=1e-6)
+
+
 def test_swarm_equals_particle_by_particle(multi):
     rng = np.random.default_rng(3)
     X = rng.uniform(multi.lower, multi.upper, (7, 3))
@@ -97,7 +115,7 @@ def test_block_foh_equals_full_ss_run():
                   False)
     blocks = _block_stacks(vest.system, vest._filter.cache, dt)
     assert blocks[0].shape[0] == 6      # one otolith and one canal block per axis
-    assert_allclose(_block_ss(*blocks, u, x0.copy()), full, rtol=0, atol=0)
+    assert_allclose(_block_ss(blocks, u, x0.copy()), full, rtol=0, atol=0)
 
 
 def test_barrier_finite_inside_grows_to_limit_huge_outside(single):

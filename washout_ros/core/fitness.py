@@ -52,12 +52,16 @@ do not depend on ``r_w``: one :func:`~washout_ros.core.chain.simulate` per traje
 Eq. 5 is linear in ``r_w`` and the washout filters are linear, so the linear washout outputs are
 ``y(r) = y_0 + Y r``: four runs of the washout's own discrete system (``lti.ss_run`` on
 ``washout_system``) at set-up, three multiply-adds per output and sample per particle after. Per
-particle, the non-linear rest runs compiled, particles in parallel (numba ``prange``): the tilt
-coordination's clip and rate limit and the motion-reference-point shift (the same arithmetic as
-``washout.washout_kernel``; the one piece re-coded, checked equal to the filter in the tests),
-``platform.limit_run``, ``perception.head_motion_kernel`` and the vestibular model's FOH through
-``lti.foh_sample`` on its exactly block-diagonal matrices (per-axis blocks: the zero entries
-contribute exact zeros, so the result is that of ``ss_run`` on the full matrices).
+particle, the non-linear rest runs compiled in one pass over the samples that stores nothing
+per sample, particles in parallel (numba ``prange``): the tilt coordination's clip and rate
+limit and the motion-reference-point shift (``washout.tilt_update``; the shift re-coded from
+``washout.washout_kernel``, checked equal to the filter in the tests), the steps of
+``platform.limit_run``, ``perception.head_motion_kernel``'s arithmetic and the vestibular model,
+the last two as banks of single-input blocks (per-axis: the zero entries of the full matrices
+contribute exact zeros, so the result is that of ``ss_run`` on them). The sines and cosines of
+the commanded angles serve the shift, the kinematics and, when the limits did not cut, the head
+motion. With ``angular_weight`` 0 (the default) the simulator's body rates and semicircular
+canals feed nothing and are left out.
 """
 
 from dataclasses import dataclass, field, fields, replace
@@ -71,14 +75,19 @@ from washout_ros.core.chain import simulate
 from washout_ros.core.errors import ConfigError, InputError
 from washout_ros.core.lti import DiscretizationCache, ss_run
 from washout_ros.core.perception import simulator_head_motion_system
-from washout_ros.core.platform import _legs, leg_lengths, limit_run
-from washout_ros.core.platform import _rotation as rotation_into
+from washout_ros.core.platform import (
+    _fill_rotation,
+    _legs_rotated,
+    leg_lengths,
+    limit_accept,
+    limit_cut,
+    limit_passes,
+)
 from washout_ros.core.transfer import transfer_matrices
 from washout_ros.core.vestibular import VestibularModel
 from washout_ros.core.washout import (
     block_intervals,
     check_signals,
-    rotate_zyx,
     tilt_update,
     washout_system,
 )
@@ -225,251 +234,249 @@ def load_fitness_settings(path=None):
 # Compiled per-particle chain
 # ---------------------------------------------------------------------------------------------
 
-@numba.njit(cache=True)
-def _command_poses(lin, r, offset, dt_s, gravity, tilt_max, tilt_rate_max, out):
-    """Commanded poses (N, 6) of one washout position from the linear responses ``lin``.
+@numba.njit(cache=True, inline='always')
+def _block_step(b, j, u, xs, ups, propagate, y):
+    """One sample of a bank of single-input, single-output blocks, in place.
 
-    ``lin`` (N, 8, 4): per sample the eight kept outputs (``_LIN_ROWS``) at ``r = 0`` and per
-    unit of ``r_x, r_y, r_z``. The tilt and reference-point arithmetic is that of
-    ``washout.washout_kernel``.
+    ``b`` = ``(phi, p, q, c, d, states, inputs, outputs, index)`` of :func:`_block_stacks`:
+    ``phi`` (G, K, nb, nb), ``p``/``q`` (G, K, nb, 1), ``c`` (G, 1, nb), ``d`` (G, 1, 1), the
+    blocks zero-padded to ``nb`` <= 3 states, and their indices into the full system; ``j`` the
+    entry of this sample's interval. ``u`` (m,) the full input, ``xs`` (G, 3) and ``ups`` (G,)
+    the block states and previous inputs (updated), ``y`` (p,) receives the output. The
+    recursion is ``lti.foh_sample``'s written out, term for term in the same order; the padded
+    entries are exact zeros, so the result is that of ``ss_run`` on the full matrices (checked
+    in the tests).
     """
-    n = lin.shape[0]
-    y = np.empty(8)
-    tilt = np.zeros(2)
-    for k in range(n):
-        for j in range(8):
-            y[j] = lin[k, j, 0] + lin[k, j, 1] * r[0] + lin[k, j, 2] * r[1] + lin[k, j, 3] * r[2]
-        tilt_update(y[3], y[4], gravity, tilt_max, tilt_rate_max, dt_s[k] if k > 0 else 0.0,
-                    tilt)
-        o = out[k]
-        o[0] = y[0]
-        o[1] = y[1]
-        o[2] = y[2]
-        o[3] = y[5] + tilt[0]
-        o[4] = y[6] + tilt[1]
-        o[5] = y[7]
-        if offset[0] != 0.0 or offset[1] != 0.0 or offset[2] != 0.0:
-            rd0, rd1, rd2 = rotate_zyx(o[3], o[4], o[5], offset)
-            o[0] -= rd0 - offset[0]
-            o[1] -= rd1 - offset[1]
-            o[2] -= rd2 - offset[2]
+    f, p, q, c, d, inputs, outputs = b[0], b[1], b[2], b[3], b[4], b[6], b[7]
+    nb = f.shape[2]
+    # Plain indexing, no views (a view costs a reference count per block and sample).
+    for g in range(f.shape[0]):
+        ub = u[inputs[g, 0]]
+        x0, x1, x2 = xs[g, 0], xs[g, 1], xs[g, 2]
+        if propagate:
+            up = ups[g]
+            if nb == 1:
+                x0 = 0.0 + f[g, j, 0, 0] * x0 + (p[g, j, 0, 0] * up + q[g, j, 0, 0] * ub)
+            elif nb == 2:
+                n0 = (0.0 + f[g, j, 0, 0] * x0 + f[g, j, 0, 1] * x1
+                      + (p[g, j, 0, 0] * up + q[g, j, 0, 0] * ub))
+                n1 = (0.0 + f[g, j, 1, 0] * x0 + f[g, j, 1, 1] * x1
+                      + (p[g, j, 1, 0] * up + q[g, j, 1, 0] * ub))
+                x0, x1 = n0, n1
+            else:
+                n0 = (0.0 + f[g, j, 0, 0] * x0 + f[g, j, 0, 1] * x1 + f[g, j, 0, 2] * x2
+                      + (p[g, j, 0, 0] * up + q[g, j, 0, 0] * ub))
+                n1 = (0.0 + f[g, j, 1, 0] * x0 + f[g, j, 1, 1] * x1 + f[g, j, 1, 2] * x2
+                      + (p[g, j, 1, 0] * up + q[g, j, 1, 0] * ub))
+                n2 = (0.0 + f[g, j, 2, 0] * x0 + f[g, j, 2, 1] * x1 + f[g, j, 2, 2] * x2
+                      + (p[g, j, 2, 0] * up + q[g, j, 2, 0] * ub))
+                x0, x1, x2 = n0, n1, n2
+            xs[g, 0], xs[g, 1], xs[g, 2] = x0, x1, x2
+        if nb == 1:
+            acc = 0.0 + c[g, 0, 0] * x0
+        elif nb == 2:
+            acc = 0.0 + c[g, 0, 0] * x0 + c[g, 0, 1] * x1
+        else:
+            acc = 0.0 + c[g, 0, 0] * x0 + c[g, 0, 1] * x1 + c[g, 0, 2] * x2
+        y[outputs[g, 0]] = acc + d[g, 0, 0] * ub
+        ups[g] = ub
+
+
+@numba.njit(cache=True, inline='always')
+def _block_state(b, x, xs):
+    """Scatter a full state ``x`` (n,) into block states ``xs`` (G, 3)."""
+    states = b[5]
+    for g in range(states.shape[0]):
+        for i in range(3):
+            xs[g, i] = x[states[g, i]] if i < states.shape[1] and states[g, i] >= 0 else 0.0
 
 
 @numba.njit(cache=True)
-def _block_ss(phi, p, q, c, d, states, inputs, outputs, index, u, x):
-    """``lti.ss_run`` of an exactly block-diagonal system, block by block.
-
-    ``phi`` (G, K, nb, nb), ``p``/``q`` (G, K, nb, mb), ``c`` (G, pb, nb), ``d`` (G, pb, mb): the
-    blocks, zero-padded; ``states``/``inputs``/``outputs`` (G, nb|mb|pb) their indices into the
-    full system (-1 for padding). ``x`` (n,) initial state; the first sample is not propagated.
-    Returns ``y`` (N, p). The recursion is ``lti.foh_sample``'s, term for term in the same order
-    (without its per-call allocation); the skipped entries are exact zeros, so the result is
-    that of ``ss_run`` on the full matrices (checked in the tests).
-    """
-    n_blocks = phi.shape[0]
-    n = u.shape[0]
-    nb = phi.shape[2]
-    mb = p.shape[3]
-    pb = c.shape[1]
+def _block_ss(b, u, x):
+    """:func:`_block_step` over a block of samples from the full state ``x`` (n,); the first
+    sample is not propagated. Returns ``y`` (N, p) (the tests compare it with ``ss_run``)."""
+    outputs, index = b[7], b[8]
     n_out = 0
-    for g in range(n_blocks):
-        for i in range(pb):
-            n_out = max(n_out, outputs[g, i] + 1)
-    y = np.empty((n, n_out))
-    xs = np.zeros(nb)
-    xn = np.zeros(nb)
-    ups = np.zeros(mb)
-    ub = np.zeros(mb)
-    # Blocks are independent: run each over all samples (loop-invariant indices hoisted).
-    for g in range(n_blocks):
-        for i in range(nb):
-            xs[i] = x[states[g, i]] if states[g, i] >= 0 else 0.0
-        for r in range(mb):
-            ups[r] = 0.0
-        for k in range(n):
-            j = index[k]
-            for i in range(mb):
-                ub[i] = u[k, inputs[g, i]] if inputs[g, i] >= 0 else 0.0
-            if k > 0:
-                for i in range(nb):
-                    acc = 0.0
-                    for r in range(nb):
-                        acc += phi[g, j, i, r] * xs[r]
-                    for r in range(mb):
-                        acc += p[g, j, i, r] * ups[r] + q[g, j, i, r] * ub[r]
-                    xn[i] = acc
-                for i in range(nb):
-                    xs[i] = xn[i]
-            for i in range(pb):
-                if outputs[g, i] >= 0:
-                    acc = 0.0
-                    for r in range(nb):
-                        acc += c[g, i, r] * xs[r]
-                    for r in range(mb):
-                        acc += d[g, i, r] * ub[r]
-                    y[k, outputs[g, i]] = acc
-            for r in range(mb):
-                ups[r] = ub[r]
+    for g in range(outputs.shape[0]):
+        n_out = max(n_out, outputs[g, 0] + 1)
+    y = np.empty((u.shape[0], n_out))
+    xs = np.empty((outputs.shape[0], 3))
+    ups = np.zeros(outputs.shape[0])
+    _block_state(b, x, xs)
+    for k in range(u.shape[0]):
+        _block_step(b, index[k], u[k], xs, ups, k > 0, y[k])
     return y
 
 
-@numba.njit(cache=True)
-def _head_motion(hb, poses, heads, gravity, h_ss, out):
-    """``perception.head_motion_kernel`` from a fresh state, with the block FOH.
-
-    Same inputs (head positions in the base frame, Euler angles), same output arithmetic; the
-    initial state is the steady state of the first input (``Perception._init_sim_state``).
-    ``out`` (N, H, 6).
-    """
-    n = poses.shape[0]
-    n_heads = heads.shape[0]
-    m = 3 * n_heads + 3
-    u = np.empty((n, m))
-    rots = np.empty((n, 3, 3))
-    for k in range(n):
-        rot = rots[k]
-        rotation_into(poses[k, 3], poses[k, 4], poses[k, 5], rot)
-        for h in range(n_heads):
-            for i in range(3):
-                u[k, 3 * h + i] = poses[k, i] + (rot[i, 0] * heads[h, 0]
-                                                 + rot[i, 1] * heads[h, 1]
-                                                 + rot[i, 2] * heads[h, 2])
-        u[k, 3 * n_heads] = poses[k, 3]
-        u[k, 3 * n_heads + 1] = poses[k, 4]
-        u[k, 3 * n_heads + 2] = poses[k, 5]
-    x = np.zeros(h_ss.shape[0])
-    for i in range(h_ss.shape[0]):
-        acc = 0.0
-        for j in range(m):
-            acc += h_ss[i, j] * u[0, j]
-        x[i] = acc
-    y = _block_ss(hb[0], hb[1], hb[2], hb[3], hb[4], hb[5], hb[6], hb[7], hb[8], u, x)
-    for k in range(n):
-        rot = rots[k]
-        # the rotation's entries give the roll and pitch sines and cosines the kernel takes
-        # (R[2, 0] = -sin p, R[2, 1] = cos p sin r, R[2, 2] = cos p cos r) only up to rounding;
-        # recompute them as head_motion_kernel does
-        cr, sr = np.cos(poses[k, 3]), np.sin(poses[k, 3])
-        cp, sp = np.cos(poses[k, 4]), np.sin(poses[k, 4])
-        dr, dp, dy = y[k, 3 * n_heads], y[k, 3 * n_heads + 1], y[k, 3 * n_heads + 2]
-        w0 = dr - sp * dy
-        w1 = cr * dp + sr * cp * dy
-        w2 = -sr * dp + cr * cp * dy
-        for h in range(n_heads):
-            a0 = y[k, 3 * h]
-            a1 = y[k, 3 * h + 1]
-            a2 = y[k, 3 * h + 2] + gravity
-            for i in range(3):
-                out[k, h, i] = rot[0, i] * a0 + rot[1, i] * a1 + rot[2, i] * a2
-            out[k, h, 3] = w0
-            out[k, h, 4] = w1
-            out[k, h, 5] = w2
-
-
-@numba.njit(cache=True)
+# error_model='numpy': no zero-division checks in the hot loop (every interval is > 0 here).
+@numba.njit(cache=True, error_model='numpy')
 def _particle(lin, r, offset, dt_s, gravity, tilt_max, tilt_rate_max, joints, limits, neutral,
-              hb, heads, h_ss,
-              v_phi, v_p, v_q, v_c, v_d, v_states, v_inputs, v_outputs, v_index, oto_ss,
-              veh_f, veh_w, veh_stats, weights_dt, out):
+              hb, heads, h_ss, vb, oto_ss, veh_f, veh_w, veh_stats, weights_dt, angular, out):
     """Metrics of one washout position on one trajectory; ``out`` receives them.
 
-    ``out``: usage (mean sum |l - l_neutral|), 12 worst normalised length margins (min side
-    legs 1-6, max side legs 1-6), then per head mse_f, mse_w, corr_f.
+    One pass over the samples, nothing stored per sample: the commanded pose from the linear
+    responses ``lin`` (N, 8, 4) (per sample the eight kept outputs, ``_LIN_ROWS``, at ``r = 0``
+    and per unit of ``r_x, r_y, r_z``) with the tilt and reference-point arithmetic of
+    ``washout.washout_kernel``; the steps of ``platform.limit_run``; the simulator head motion of
+    ``perception.head_motion_kernel`` (``hb``: its block system); each head's vestibular model
+    (``vb``) and the metrics. The trigonometry of the commanded angles serves the reference-point
+    shift, the kinematics and (when the limits did not cut) the head motion.
+
+    ``out``: usage (mean sum |l - l_neutral|), 12 worst normalised length margins of the
+    commanded poses (min side legs 1-6, max side legs 1-6), then per head mse_f, mse_w, corr_f.
+    Without ``angular``, ``hb`` and ``vb`` hold only the specific-force blocks and mse_w is NaN.
     """
     n = lin.shape[0]
-    cmd = np.empty((n, 6))
-    _command_poses(lin, r, offset, dt_s, gravity, tilt_max, tilt_rate_max, cmd)
+    n_heads = heads.shape[0]
+    h0, lmin, lmax, rmax = limits[0], limits[1], limits[2], limits[3]
+    half = 0.5 * (lmax - lmin)
+    shifted = offset[0] != 0.0 or offset[1] != 0.0 or offset[2] != 0.0
+    y8 = np.empty(8)
+    tilt = np.zeros(2)
+    cmd = np.empty(6)
     state = np.empty(12)
     for j in range(6):
         state[j] = 0.0
         state[6 + j] = neutral[j]
-    lim = limit_run(joints, limits, cmd, dt_s, state)
-    h0, lmin, lmax = limits[0], limits[1], limits[2]
-    half = 0.5 * (lmax - lmin)
-    lo = np.full(6, np.inf)
-    hi = np.full(6, -np.inf)
     rot = np.empty((3, 3))
     arm = np.empty((6, 3))
     vec = np.empty((6, 3))
-    lc = np.empty(6)
+    lengths = np.empty(6)
+    work = np.empty((5, 6))
+    row = np.empty(22)
+    lo = np.full(6, np.inf)
+    hi = np.full(6, -np.inf)
     usage = 0.0
-    poses = np.empty((n, 6))
+    # head motion: inputs head positions (3 per head) and Euler angles; block states
+    m_h = 3 * n_heads + 3
+    u_h = np.empty(m_h)
+    y_h = np.empty(m_h)
+    xs_h = np.empty((hb[0].shape[0], 3))
+    ups_h = np.zeros(hb[0].shape[0])
+    x_h = np.empty(h_ss.shape[0])
+    # vestibular model per head
+    n_v = 0
+    for g in range(vb[5].shape[0]):
+        for i in range(vb[5].shape[1]):
+            n_v = max(n_v, vb[5][g, i] + 1)
+    x_v = np.zeros(max(n_v, oto_ss.shape[0]))
+    u_v = np.empty(6)
+    y_v = np.empty(6)
+    xs_v = np.empty((n_heads, vb[0].shape[0], 3))
+    ups_v = np.zeros((n_heads, vb[0].shape[0]))
+    # metrics per head: squared errors, covariance, shifted sums for the simulator variance
+    sq_f = np.zeros(n_heads)
+    sq_w = np.zeros(n_heads)
+    cov = np.zeros(n_heads)
+    sum_b = np.zeros((n_heads, 3))
+    sum_bb = np.zeros(n_heads)
     for k in range(n):
-        for j in range(6):
-            poses[k, j] = lim[k, j]
-            usage += abs(lim[k, 6 + j] - neutral[j])
-        if lim[k, 18] == 1.0 and lim[k, 19] == 1.0 and lim[k, 20] == 1.0:
-            for j in range(6):
-                lc[j] = lim[k, 6 + j]
+        for j in range(8):
+            y8[j] = lin[k, j, 0] + lin[k, j, 1] * r[0] + lin[k, j, 2] * r[1] + lin[k, j, 3] * r[2]
+        tilt_update(y8[3], y8[4], gravity, tilt_max, tilt_rate_max, dt_s[k] if k > 0 else 0.0,
+                    tilt)
+        cmd[3] = y8[5] + tilt[0]
+        cmd[4] = y8[6] + tilt[1]
+        cmd[5] = y8[7]
+        cr, sr = math.cos(cmd[3]), math.sin(cmd[3])
+        cp, sp = math.cos(cmd[4]), math.sin(cmd[4])
+        cy, sy = math.cos(cmd[5]), math.sin(cmd[5])
+        _fill_rotation(cr, sr, cp, sp, cy, sy, rot)
+        for i in range(3):
+            cmd[i] = y8[i]
+            if shifted:
+                cmd[i] -= (rot[i, 0] * offset[0] + rot[i, 1] * offset[1]
+                           + rot[i, 2] * offset[2]) - offset[i]
+        # platform.limit_run's sequence, with the rotation already at hand (inputs are finite
+        # and intervals positive by construction)
+        _legs_rotated(joints, h0, cmd, rot, arm, vec, lengths, False)
+        if limit_passes(lengths, state, dt_s[k], lmin, lmax, rmax):
+            limit_accept(cmd, lengths, dt_s[k], state, row)
         else:
-            _legs(joints, h0, cmd[k], rot, arm, vec, lc)
+            limit_cut(joints, limits, cmd, dt_s[k], state, rot, arm, vec, lengths, work, row)
+            cr, sr = math.cos(row[3]), math.sin(row[3])
+            cp, sp = math.cos(row[4]), math.sin(row[4])
+            cy, sy = math.cos(row[5]), math.sin(row[5])
+            _fill_rotation(cr, sr, cp, sp, cy, sy, rot)
         for j in range(6):
-            lo[j] = min(lo[j], lc[j])
-            hi[j] = max(hi[j], lc[j])
+            usage += abs(row[6 + j] - neutral[j])
+            lo[j] = min(lo[j], lengths[j])
+            hi[j] = max(hi[j], lengths[j])
+        # simulator head motion (perception.head_motion_kernel)
+        for h in range(n_heads):
+            for i in range(3):
+                u_h[3 * h + i] = row[i] + (rot[i, 0] * heads[h, 0] + rot[i, 1] * heads[h, 1]
+                                           + rot[i, 2] * heads[h, 2])
+        u_h[3 * n_heads] = row[3]
+        u_h[3 * n_heads + 1] = row[4]
+        u_h[3 * n_heads + 2] = row[5]
+        if k == 0:
+            # derivative states at the steady state of the first pose
+            for i in range(h_ss.shape[0]):
+                acc = 0.0
+                for j in range(m_h):
+                    acc += h_ss[i, j] * u_h[j]
+                x_h[i] = acc
+            _block_state(hb, x_h, xs_h)
+        _block_step(hb, hb[8][k], u_h, xs_h, ups_h, k > 0, y_h)
+        if angular:
+            dr, dp, dy = y_h[3 * n_heads], y_h[3 * n_heads + 1], y_h[3 * n_heads + 2]
+            u_v[3] = dr - sp * dy
+            u_v[4] = cr * dp + sr * cp * dy
+            u_v[5] = -sr * dp + cr * cp * dy
+        wk = weights_dt[k]
+        for h in range(n_heads):
+            a0 = y_h[3 * h]
+            a1 = y_h[3 * h + 1]
+            a2 = y_h[3 * h + 2] + gravity
+            for i in range(3):
+                u_v[i] = rot[0, i] * a0 + rot[1, i] * a1 + rot[2, i] * a2
+            if k == 0:
+                # otolith states at the steady state of the first specific force
+                for i in range(n_v):
+                    x_v[i] = 0.0
+                for i in range(oto_ss.shape[0]):
+                    acc = 0.0
+                    for j in range(3):
+                        acc += oto_ss[i, j] * u_v[j]
+                    x_v[i] = acc
+                _block_state(vb, x_v, xs_v[h])
+            _block_step(vb, vb[8][k], u_v, xs_v[h], ups_v[h], k > 0, y_v)
+            for i in range(3):
+                e = veh_f[h, k, i] - y_v[i]
+                sq_f[h] += wk * e * e
+                if angular:
+                    e = veh_w[h, k, i] - y_v[3 + i]
+                    sq_w[h] += wk * e * e
+                da = veh_f[h, k, i] - veh_stats[h, i]
+                db = y_v[i] - veh_stats[h, i]
+                cov[h] += da * db
+                sum_b[h, i] += db
+                sum_bb[h] += db * db
     out[0] = usage / n
     for j in range(6):
         out[1 + j] = (lo[j] - lmin) / half
         out[7 + j] = (lmax - hi[j]) / half
-    n_heads = heads.shape[0]
-    sim = np.empty((n, n_heads, 6))
-    _head_motion(hb, poses, heads, gravity, h_ss, sim)
-    n_oto = oto_ss.shape[0]
-    n_states = 0
-    for g in range(v_states.shape[0]):
-        for i in range(v_states.shape[1]):
-            n_states = max(n_states, v_states[g, i] + 1)
-    uv = np.empty((n, 6))
     for h in range(n_heads):
-        for k in range(n):
-            for i in range(6):
-                uv[k, i] = sim[k, h, i]
-        xv = np.zeros(n_states)
-        for i in range(n_oto):
-            acc = 0.0
-            for j in range(3):
-                acc += oto_ss[i, j] * uv[0, j]
-            xv[i] = acc
-        yv = _block_ss(v_phi, v_p, v_q, v_c, v_d, v_states, v_inputs, v_outputs, v_index, uv,
-                       xv)
-        sq_f = 0.0
-        sq_w = 0.0
-        sb = np.zeros(3)
-        for k in range(n):
-            wk = weights_dt[k]
-            for i in range(3):
-                e = veh_f[h, k, i] - yv[k, i]
-                sq_f += wk * e * e
-                e = veh_w[h, k, i] - yv[k, 3 + i]
-                sq_w += wk * e * e
-                sb[i] += yv[k, i]
-        cov = 0.0
-        var_b = 0.0
+        var_b = sum_bb[h]
         for i in range(3):
-            mb = sb[i] / n
-            for k in range(n):
-                db = yv[k, i] - mb
-                cov += (veh_f[h, k, i] - veh_stats[h, i]) * db
-                var_b += db * db
-        var_a = veh_stats[h, 3]
-        den = math.sqrt(var_a * var_b)
+            var_b -= sum_b[h, i] * sum_b[h, i] / n
+        den = math.sqrt(veh_stats[h, 3] * max(var_b, 0.0))
         o = 13 + _N_HEAD * h
-        out[o] = sq_f
-        out[o + 1] = sq_w
-        out[o + 2] = cov / den if den > 1e-300 else 0.0
+        out[o] = sq_f[h]
+        out[o + 1] = sq_w[h] if angular else np.nan
+        out[o + 2] = cov[h] / den if den > 1e-300 else 0.0
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True, parallel=True, error_model='numpy')
 def _swarm(X, centre, lin, dt_s, gravity, tilt_max, tilt_rate_max, joints, limits, neutral,
-           hb, heads, h_ss,
-           v_phi, v_p, v_q, v_c, v_d, v_states, v_inputs, v_outputs, v_index, oto_ss,
-           veh_f, veh_w, veh_stats, weights_dt, out):
+           hb, heads, h_ss, vb, oto_ss, veh_f, veh_w, veh_stats, weights_dt, angular, out):
     for i in numba.prange(X.shape[0]):
         r = X[i].copy()
         offset = r - centre
         _particle(lin, r, offset, dt_s, gravity, tilt_max, tilt_rate_max, joints, limits,
-                  neutral, hb, heads, h_ss,
-                  v_phi, v_p, v_q, v_c, v_d, v_states, v_inputs, v_outputs, v_index, oto_ss,
-                  veh_f, veh_w, veh_stats, weights_dt, out[i])
+                  neutral, hb, heads, h_ss, vb, oto_ss, veh_f, veh_w, veh_stats, weights_dt,
+                  angular, out[i])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -510,10 +517,18 @@ def _blocks(system):
     return out
 
 
-def _block_stacks(system, cache, dt_ns):
-    """Zero-padded per-block matrices for :func:`_block_ss` and the sample index."""
+def _block_stacks(system, cache, dt_ns, outputs=None):
+    """Zero-padded per-block matrices for :func:`_block_step` and the sample index.
+
+    ``outputs``: keep only the blocks that drive these outputs (default: all).
+    """
     phi, p, q, index = cache.stacks(dt_ns)
     blocks = _blocks(system)
+    if outputs is not None:
+        blocks = [b for b in blocks if set(b[2]) & set(outputs)]
+    if any(len(s) > 3 or len(u) != 1 or len(y) != 1 for s, u, y in blocks):
+        raise ConfigError('the fitness kernel needs single-input, single-output blocks of at '
+                          'most three states (vestibular model, head motion derivatives)')
     nb = max(len(b[0]) for b in blocks)
     mb = max(max(len(b[1]) for b in blocks), 1)
     pb = max(max(len(b[2]) for b in blocks), 1)
@@ -584,6 +599,9 @@ def combine(raw, common, settings, mode, names, master, stroke_m):
     u_term = np.asarray(raw['usage']) / usage_ref
 
     def mse(d):
+        # mse_w is not computed (NaN) by the swarm kernel when its weight is 0
+        if s.angular_weight == 0.0:
+            return np.asarray(d['mse_f'])
         return np.asarray(d['mse_f']) + s.angular_weight * np.asarray(d['mse_w'])
 
     def inv_r(d):
@@ -723,6 +741,7 @@ class WashoutFitness:
     def _prepare_constants(self):
         c = self.config
         p = c.washout
+        self._angular = self.settings.angular_weight > 0.0
         self._lin_system = washout_system(p)
         self._lin_cache = DiscretizationCache(self._lin_system)
         self._heads = np.ascontiguousarray([c.occupant(nm).head_position_m
@@ -771,10 +790,15 @@ class WashoutFitness:
             x[9:13] = 0.0   # tilt low-pass starts at rest (washout module doc)
             y = ss_run(phi, pp, qq, sys.C, sys.D, index, u, x, np.zeros(8), False)
             lin[:, :, col] = y[:, _LIN_ROWS]
-        hb = _block_stacks(self._head_system, self._head_cache, dt_ns)
+        # Without an angular term (angular_weight 0, the default) the simulator's body rates and
+        # semicircular canals feed nothing: their blocks are left out (a third of the work).
+        n_h = len(self.names)
+        hb = _block_stacks(self._head_system, self._head_cache, dt_ns,
+                           None if self._angular else range(3 * n_h))
         dv = dt_ns.copy()
         dv[0] = dv[1]
-        vest = _block_stacks(self._vest_system, self._vest_cache, dv)
+        vest = _block_stacks(self._vest_system, self._vest_cache, dv,
+                             None if self._angular else range(3))
         veh_f = np.ascontiguousarray([ref.perceived[nm][0] for nm in self.names])
         veh_w = np.ascontiguousarray([ref.perceived[nm][1] for nm in self.names])
         mean_f = veh_f.mean(axis=1)
@@ -787,8 +811,8 @@ class WashoutFitness:
                   np.ascontiguousarray(p.tilt_max_angle_rad, dtype=float),
                   np.ascontiguousarray(p.tilt_max_rate_rad_s, dtype=float),
                   self._joints, self._limits, self._neutral,
-                  hb, self._heads, self._head_ss, *vest, self._oto_ss, veh_f, veh_w, veh_stats,
-                  weights_dt)
+                  hb, self._heads, self._head_ss, vest, self._oto_ss, veh_f, veh_w, veh_stats,
+                  weights_dt, self._angular)
         common = reference_metrics(ref, self.names, self.config.platform)
         return _Trajectory(stamps, f, w, ref, arrays, common)
 
@@ -808,7 +832,10 @@ class WashoutFitness:
         return np.ascontiguousarray(X), single
 
     def raw_metrics(self, X, trajectory=0):
-        """Raw metrics of positions ``X`` (n, 3) on one trajectory (see :func:`combine`)."""
+        """Raw metrics of positions ``X`` (n, 3) on one trajectory (see :func:`combine`).
+
+        ``mse_w`` is NaN unless ``settings.angular_weight`` > 0 (it is not computed then).
+        """
         X, _ = self._check_positions(X)
         tr = self.trajectories[trajectory]
         out = np.empty((X.shape[0], 13 + _N_HEAD * len(self.names)))

@@ -58,6 +58,7 @@ __all__ = [
     'forward_kinematics_batch', 'reachable', 'PoseLimiter', 'LimitedPose', 'CUT_REPORT_FIELDS',
     'TRANSLATION_SCALE', 'ROTATION_SCALE', 'RATE_FRACTION', 'INVALID_INPUT', 'LEG_NAMES',
     'limit_run',
+    'limit_valid', 'limit_hold', 'limit_passes', 'limit_accept', 'limit_cut',
 ]
 
 #: Actuator names, in the order of every length and rate array (``sensor_msgs/JointState``).
@@ -85,9 +86,13 @@ _LINE_SEARCH_STEPS = 30
 @numba.njit(cache=True)
 def _rotation(roll, pitch, yaw, r):
     """Fill ``r`` (3, 3) with ``Rz(yaw) @ Ry(pitch) @ Rx(roll)``."""
-    cr, sr = math.cos(roll), math.sin(roll)
-    cp, sp = math.cos(pitch), math.sin(pitch)
-    cy, sy = math.cos(yaw), math.sin(yaw)
+    _fill_rotation(math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch),
+                   math.cos(yaw), math.sin(yaw), r)
+
+
+@numba.njit(cache=True, inline='always')
+def _fill_rotation(cr, sr, cp, sp, cy, sy, r):
+    """:func:`_rotation` from the cosines and sines (for callers that need them too)."""
     r[0, 0] = cy * cp
     r[0, 1] = cy * sp * sr - sy * cr
     r[0, 2] = cy * sp * cr + sy * sr
@@ -107,17 +112,25 @@ def _legs(joints, h0, pose, r, arm, vec, lengths):
     (``R a_i``), ``vec`` (6, 3) leg vectors ``L_i`` and ``lengths`` (6,).
     """
     _rotation(pose[3], pose[4], pose[5], r)
+    _legs_rotated(joints, h0, pose, r, arm, vec, lengths)
+
+
+@numba.njit(cache=True, inline='always')
+def _legs_rotated(joints, h0, pose, r, arm, vec, lengths, store=True):
+    """:func:`_legs` with ``r`` already holding the rotation of ``pose``; without ``store``
+    only the lengths are written (what the limiter needs)."""
     px, py, pz = pose[0], pose[1], h0 + pose[2]
     for i in range(6):
         ax, ay, az = joints[1, i, 0], joints[1, i, 1], joints[1, i, 2]
         rx = r[0, 0] * ax + r[0, 1] * ay + r[0, 2] * az
         ry = r[1, 0] * ax + r[1, 1] * ay + r[1, 2] * az
         rz = r[2, 0] * ax + r[2, 1] * ay + r[2, 2] * az
-        arm[i, 0], arm[i, 1], arm[i, 2] = rx, ry, rz
         vx = px + rx - joints[0, i, 0]
         vy = py + ry - joints[0, i, 1]
         vz = pz + rz - joints[0, i, 2]
-        vec[i, 0], vec[i, 1], vec[i, 2] = vx, vy, vz
+        if store:
+            arm[i, 0], arm[i, 1], arm[i, 2] = rx, ry, rz
+            vec[i, 0], vec[i, 1], vec[i, 2] = vx, vy, vz
         lengths[i] = math.sqrt(vx * vx + vy * vy + vz * vz)
 
 
@@ -330,7 +343,8 @@ def _rates_ok(lengths, lprev, dt, rmax):
     return True
 
 
-@numba.njit(cache=True)
+# error_model='numpy': no zero-division checks per leg (limit_valid admits only dt > 0).
+@numba.njit(cache=True, error_model='numpy')
 def limit_run(joints, limits, poses, dt_s, state):
     """Limit a block of commanded poses; the one kernel behind stream and batch.
 
@@ -351,6 +365,14 @@ def limit_run(joints, limits, poses, dt_s, state):
     -------
     ndarray, shape (N, 22)
         Per sample: limited pose (6), lengths m (6), rates m/s (6), cut report (4).
+
+    Notes
+    -----
+    Per sample: :func:`limit_valid` (else :func:`limit_hold`), the commanded lengths,
+    :func:`limit_passes` and :func:`limit_accept`, else :func:`limit_cut`. The washout fitness
+    runs the same sequence (with the rotation it already has); each step is one function
+    here. (One function for the whole sequence, called per sample, measured twice as slow in
+    numba as these small inlined pieces.)
     """
     h0, lmin, lmax, rmax = limits[0], limits[1], limits[2], limits[3]
     n = poses.shape[0]
@@ -358,107 +380,162 @@ def limit_run(joints, limits, poses, dt_s, state):
     r = np.empty((3, 3))
     arm = np.empty((6, 3))
     vec = np.empty((6, 3))
-    target = np.empty(6)
-    lt = np.empty(6)
-    cand = np.empty(6)
-    trial = np.empty(6)
-    lc = np.empty(6)
+    lengths = np.empty(6)
+    work = np.empty((5, 6))
+    pose = np.empty(6)
+    row = np.empty(22)
+    for k in range(n):
+        for j in range(6):
+            pose[j] = poses[k, j]
+        dt = dt_s[k]
+        if not limit_valid(pose, dt):
+            limit_hold(state, row)
+        else:
+            _legs(joints, h0, pose, r, arm, vec, lengths)
+            if limit_passes(lengths, state, dt, lmin, lmax, rmax):
+                limit_accept(pose, lengths, dt, state, row)
+            else:
+                limit_cut(joints, limits, pose, dt, state, r, arm, vec, lengths, work, row)
+        for j in range(22):
+            out[k, j] = row[j]
+    return out
+
+
+@numba.njit(cache=True, inline='always')
+def limit_valid(pose, dt):
+    """Whether a commanded pose and its interval can be limited at all (finite, dt > 0)."""
+    valid = math.isfinite(dt) and dt > 0.0
+    for j in range(6):
+        valid = valid and math.isfinite(pose[j])
+    return valid
+
+
+@numba.njit(cache=True, inline='always')
+def limit_hold(state, out):
+    """An unusable sample: hold the last limited pose (always feasible) at zero rate."""
+    for j in range(6):
+        out[j] = state[j]
+        out[6 + j] = state[6 + j]
+        out[12 + j] = 0.0
+    out[18], out[19], out[20], out[21] = 0.0, 0.0, 0.0, 1.0
+
+
+@numba.njit(cache=True, inline='always')
+def limit_passes(lengths, state, dt, lmin, lmax, rmax):
+    """Whether the commanded ``lengths`` (6,) are inside the length and rate limits."""
+    # The rate tested is computed exactly as the rate reported, so the bound holds bit-exactly.
+    for i in range(6):
+        if not (lmin <= lengths[i] <= lmax and abs((lengths[i] - state[6 + i]) / dt) <= rmax):
+            return False
+    return True
+
+
+@numba.njit(cache=True, inline='always')
+def limit_accept(pose, lengths, dt, state, out):
+    """The commanded pose passes unchanged: ``out`` (22,) row and the new ``state``."""
+    for j in range(6):
+        out[j] = pose[j]
+        out[6 + j] = lengths[j]
+        out[12 + j] = (lengths[j] - state[6 + j]) / dt
+        state[j] = pose[j]
+        state[6 + j] = lengths[j]
+    out[18], out[19], out[20], out[21] = 1.0, 1.0, 1.0, 0.0
+
+
+@numba.njit(cache=True)
+def limit_cut(joints, limits, pose, dt, state, r, arm, vec, lengths, work, out):
+    """Cut a valid commanded pose whose ``lengths`` (6,) break a limit (eq. 7 and the rate).
+
+    Policy (module docstring): (b) translation toward neutral first, keeping the angles; if the
+    angles alone are out of reach, scale them too at zero translation; then (c) the largest step
+    from the previous limited pose that keeps the rates. ``out`` (22,) receives the row of
+    :func:`limit_run`; ``state`` (12,) is updated. Work arrays ``r`` (3, 3), ``arm``, ``vec``
+    (6, 3), ``work`` (5, 6).
+    """
+    h0, lmin, lmax, rmax = limits[0], limits[1], limits[2], limits[3]
+    target, lt, cand, trial, lc = work[0], work[1], work[2], work[3], work[4]
     prev = state[0:6]
     lprev = state[6:12]
-    for k in range(n):
-        dt = dt_s[k]
-        valid = math.isfinite(dt) and dt > 0.0
-        for j in range(6):
-            valid = valid and math.isfinite(poses[k, j])
-        if not valid:
-            # Hold: the last limited pose is always feasible, and a zero rate is the only
-            # honest one when the interval itself is unusable.
+    for j in range(6):
+        target[j] = pose[j]
+        lt[j] = lengths[j]
+    t_scale = 1.0
+    r_scale = 1.0
+    if not _within(lt, lmin, lmax):
+        # (b) translation toward neutral first, angles kept (tilt coordination survives).
+        for j in range(3):
+            cand[j] = 0.0
+            cand[3 + j] = pose[3 + j]
+        _legs(joints, h0, cand, r, arm, vec, lc)
+        if _within(lc, lmin, lmax):
             for j in range(6):
-                out[k, j] = prev[j]
-                out[k, 6 + j] = lprev[j]
-                out[k, 12 + j] = 0.0
-            out[k, 18], out[k, 19], out[k, 20], out[k, 21] = 0.0, 0.0, 0.0, 1.0
-            continue
-        for j in range(6):
-            target[j] = poses[k, j]
-        _legs(joints, h0, target, r, arm, vec, lt)
-        t_scale = 1.0
-        r_scale = 1.0
-        if not _within(lt, lmin, lmax):
-            # (b) translation toward neutral first, angles kept (tilt coordination survives).
-            for j in range(3):
-                cand[j] = 0.0
-                cand[3 + j] = poses[k, 3 + j]
-            _legs(joints, h0, cand, r, arm, vec, lc)
-            if _within(lc, lmin, lmax):
-                for j in range(6):
-                    target[j] = cand[j]
-                    lt[j] = lc[j]
-                lo, hi = 0.0, 1.0
-                for _ in range(_BISECTION_STEPS):
-                    mid = 0.5 * (lo + hi)
-                    for j in range(3):
-                        cand[j] = mid * poses[k, j]
-                    _legs(joints, h0, cand, r, arm, vec, lc)
-                    if _within(lc, lmin, lmax):
-                        lo = mid
-                        for j in range(6):
-                            target[j] = cand[j]
-                            lt[j] = lc[j]
-                    else:
-                        hi = mid
-                t_scale = lo
-            else:
-                # Even the angles alone are out of reach: scale them too, at zero translation.
-                t_scale = 0.0
-                for j in range(6):
-                    cand[j] = 0.0
-                    target[j] = 0.0
-                _legs(joints, h0, target, r, arm, vec, lt)
-                lo, hi = 0.0, 1.0
-                for _ in range(_BISECTION_STEPS):
-                    mid = 0.5 * (lo + hi)
-                    for j in range(3):
-                        cand[3 + j] = mid * poses[k, 3 + j]
-                    _legs(joints, h0, cand, r, arm, vec, lc)
-                    if _within(lc, lmin, lmax):
-                        lo = mid
-                        for j in range(6):
-                            target[j] = cand[j]
-                            lt[j] = lc[j]
-                    else:
-                        hi = mid
-                r_scale = lo
-        # (c) rate limit: the largest step from the previous limited pose toward the target.
-        fraction = 1.0
-        if not _rates_ok(lt, lprev, dt, rmax):
-            for j in range(6):
-                cand[j] = target[j]
-                target[j] = prev[j]
-                lt[j] = lprev[j]
+                target[j] = cand[j]
+                lt[j] = lc[j]
+            # the angles are fixed here: r holds their rotation for every candidate
             lo, hi = 0.0, 1.0
             for _ in range(_BISECTION_STEPS):
                 mid = 0.5 * (lo + hi)
-                for j in range(6):
-                    trial[j] = prev[j] + mid * (cand[j] - prev[j])
-                _legs(joints, h0, trial, r, arm, vec, lc)
-                if _within(lc, lmin, lmax) and _rates_ok(lc, lprev, dt, rmax):
+                for j in range(3):
+                    cand[j] = mid * pose[j]
+                _legs_rotated(joints, h0, cand, r, arm, vec, lc)
+                if _within(lc, lmin, lmax):
                     lo = mid
                     for j in range(6):
-                        target[j] = trial[j]
+                        target[j] = cand[j]
                         lt[j] = lc[j]
                 else:
                     hi = mid
-            fraction = lo
+            t_scale = lo
+        else:
+            # Even the angles alone are out of reach: scale them too, at zero translation.
+            t_scale = 0.0
+            for j in range(6):
+                cand[j] = 0.0
+                target[j] = 0.0
+            _legs(joints, h0, target, r, arm, vec, lt)
+            lo, hi = 0.0, 1.0
+            for _ in range(_BISECTION_STEPS):
+                mid = 0.5 * (lo + hi)
+                for j in range(3):
+                    cand[3 + j] = mid * pose[3 + j]
+                _legs(joints, h0, cand, r, arm, vec, lc)
+                if _within(lc, lmin, lmax):
+                    lo = mid
+                    for j in range(6):
+                        target[j] = cand[j]
+                        lt[j] = lc[j]
+                else:
+                    hi = mid
+            r_scale = lo
+    # (c) rate limit: the largest step from the previous limited pose toward the target.
+    fraction = 1.0
+    if not _rates_ok(lt, lprev, dt, rmax):
         for j in range(6):
-            out[k, j] = target[j]
-            out[k, 6 + j] = lt[j]
-            out[k, 12 + j] = (lt[j] - lprev[j]) / dt
-        for j in range(6):
-            prev[j] = target[j]
-            lprev[j] = lt[j]
-        out[k, 18], out[k, 19], out[k, 20], out[k, 21] = t_scale, r_scale, fraction, 0.0
-    return out
+            cand[j] = target[j]
+            target[j] = prev[j]
+            lt[j] = lprev[j]
+        lo, hi = 0.0, 1.0
+        for _ in range(_BISECTION_STEPS):
+            mid = 0.5 * (lo + hi)
+            for j in range(6):
+                trial[j] = prev[j] + mid * (cand[j] - prev[j])
+            _legs(joints, h0, trial, r, arm, vec, lc)
+            if _within(lc, lmin, lmax) and _rates_ok(lc, lprev, dt, rmax):
+                lo = mid
+                for j in range(6):
+                    target[j] = trial[j]
+                    lt[j] = lc[j]
+            else:
+                hi = mid
+        fraction = lo
+    for j in range(6):
+        out[j] = target[j]
+        out[6 + j] = lt[j]
+        out[12 + j] = (lt[j] - lprev[j]) / dt
+    for j in range(6):
+        prev[j] = target[j]
+        lprev[j] = lt[j]
+    out[18], out[19], out[20], out[21] = t_scale, r_scale, fraction, 0.0
 
 
 # ---------------------------------------------------------------------------------------------
