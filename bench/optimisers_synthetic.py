@@ -33,6 +33,14 @@ seeds: 0.1 % relative, with an absolute floor of 1e-3 for landscapes whose optim
 nearest local minimum of each landscape is at least 0.02 above its global minimum, so the floor
 still separates basins; on Rosenbrock, a single basin, it measures convergence).
 
+Measured (acpso as changed on the ACPSO budget rules, see ``_ACPSO`` in
+``washout_ros/core/optimize.py``; successes over seeds 0-29 at 1,500 evaluations, acpso / de):
+bowl_ripple 30/30 / 30/30 (medians 5.6e-12 / 8.5e-10), bowl_ripple_edge 30/30 / 9/30,
+rastrigin 29/30 / 16/30 (1.5e-7 / 3.9e-4), rosenbrock 29/30 / 28/30 (2.0e-10 / 5.9e-5). With 10
+seeds acpso is 10, 10, 9, 9 of 10, so ``target_met=False``: a Rastrigin run (0.995, one
+coordinate one basin off) and a Rosenbrock run (0.21, still in the valley) miss. The previous
+acpso had 30, 30, 22, 27 of 30 (10, 10, 8, 9 of 10).
+
 Run: ``python bench/optimisers_synthetic.py [--seeds 10] [--budget 1500]`` from the package
 root (a few seconds for 10 seeds). ``target_met`` in the summary line says whether ``acpso``
 was in the best basin on every seed of every landscape with a median no worse than ``de``'s.

@@ -234,6 +234,7 @@ def test_bad_box(lower, upper, match):
     ({'v_max_frac': 0.0}, r'v_max_frac is a fraction'),
     ({'w_min': 0.95}, 'w_min <= w_max'),
     ({'coord_radius_min': 0.5}, 'coord_radius_min <= coord_radius'),
+    ({'stall_sigma': 0.0}, 'stall_sigma is a fraction'),
     ({'chaos_steps': 0}, 'chaos_steps must be an integer >= 1'),
     ({'c2': float('nan')}, 'finite number'),
     ({'seed': -1}, 'seed must be'),
@@ -271,3 +272,70 @@ def test_default_swarm_size_is_spso2007():
     rec = Recorder()
     minimize(rec, LOWER, UPPER, method='pso', max_iter=1, seed=0)
     assert len(rec.batches[0]) == 13
+
+
+def _best_before_each_batch(batches, f=sphere):
+    """The best row evaluated before each batch (None before the first)."""
+    best, best_f, out = None, np.inf, []
+    for b in batches:
+        out.append(best)
+        fb = f(b)
+        i = int(np.argmin(fb))
+        if fb[i] < best_f:
+            best, best_f = b[i].copy(), fb[i]
+    return out
+
+
+def test_default_local_search_steps_come_in_mirrored_pairs():
+    # Wide box, central optimum: nothing is clipped, so each local round's two points lie
+    # symmetrically about the best point known before the round.
+    rec = Recorder()
+    minimize(rec, [-10.0] * 3, [10.0] * 3, max_iter=30, seed=5, chaos_steps=2)
+    pairs = [(b, m) for b, m in zip(rec.batches, _best_before_each_batch(rec.batches))
+             if len(b) == 2]
+    assert len(pairs) > 30
+    for b, m in pairs:
+        np.testing.assert_allclose(b.mean(axis=0), m, rtol=0.0, atol=1e-12)
+        assert not np.array_equal(b[0], b[1])
+
+
+@pytest.mark.parametrize('stall_sigma, grows', [(1.0, True), (1e-12, False)])
+def test_a_converged_local_search_hands_its_rounds_to_coordinate_moves(stall_sigma, grows):
+    # stall_sigma = 1 counts the local search as converged from the start (sigma <= 0.5), 1e-12
+    # (sigma's floor) never. Swarm batches have 13 rows, local rounds 2, coordinate searches 5
+    # plus, when stalled, the evaluations of all but 2 local rounds.
+    rec = Recorder()
+    minimize(rec, LOWER, UPPER, max_iter=40, seed=1, stall_sigma=stall_sigma)
+    best = _best_before_each_batch(rec.batches)
+    coord = [(b, m) for b, m in zip(rec.batches, best) if len(b) not in (2, 13)]
+    sizes = {len(b) for b, _ in coord}
+    assert (max(sizes) > 5) == grows and min(sizes) >= 5
+    for b, m in coord:
+        # Each coordinate move changes at most one variable of the best point known.
+        assert np.all(np.sum(b != m, axis=1) <= 1)
+
+
+@pytest.mark.parametrize('budget', [100, 257])
+def test_budget_is_exact_with_a_stalled_local_search(budget):
+    rec = Recorder()
+    res = minimize(rec, LOWER, UPPER, max_iter=10 ** 4, max_evals=budget, seed=0,
+                   stall_sigma=1.0)
+    assert rec.rows == res.nfev == budget
+    assert res.fun == pytest.approx(sphere(np.concatenate(rec.batches)).min(), abs=0.0)
+
+
+def test_default_acpso_leaves_a_rastrigin_local_minimum_that_plain_chaos_search_keeps():
+    # Shifted 3-D Rastrigin (as in bench/optimisers_synthetic.py): with the stall rule the
+    # default reaches the global basin (f < 1e-3, the nearest local minimum is 0.995) on this
+    # seed, and without it (stall_sigma at sigma's floor) the same seed stays at 0.995.
+    shift = np.array([1.2, -2.3, 3.1])
+
+    def rastrigin(x):
+        y = x - shift
+        return 30.0 + np.sum(y ** 2 - 10.0 * np.cos(2.0 * np.pi * y), axis=1)
+    kw = dict(max_iter=10 ** 6, max_evals=1500)
+    hits = [minimize(rastrigin, [-5.12] * 3, [5.12] * 3, seed=s, **kw).fun < 1e-3
+            for s in range(1000, 1020)]
+    misses = [minimize(rastrigin, [-5.12] * 3, [5.12] * 3, seed=s, stall_sigma=1e-12,
+                       **kw).fun < 1e-3 for s in range(1000, 1020)]
+    assert sum(hits) >= 19 and sum(misses) <= 17

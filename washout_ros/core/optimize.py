@@ -19,9 +19,11 @@ Methods
     The paper's two ideas, fitness-adaptive inertia (eq. 15) and logistic-map chaos search
     (eq. 17) around the best point, in a form that behaves well; see :class:`_ACPSO`. The
     choices are measured in ``bench/optimisers_synthetic.py`` (3-D, 1,500 evaluations). On
-    seeds not used to choose them (100-199) it ended within 1e-3 of the global minimum in 75 %
-    of Rastrigin runs, 95 % of Rosenbrock runs and all runs on two rippled bowls; differential
-    evolution (scipy, 30 members) in 55 %, 92 %, and 100 % / 35 % (optimum on a face).
+    its seeds 0-29, not used to choose them, it ended in the best basin (within 1e-3) in 29/30
+    Rastrigin runs, 29/30 Rosenbrock runs and 30/30 on each of two rippled bowls (the previous
+    default: 22/30, 27/30, 30/30, 30/30); differential evolution (scipy, 30 members) in 16/30,
+    28/30, 30/30 and 9/30 (optimum on a face). The one Rastrigin and one Rosenbrock failure
+    fall on seeds 0-9, so the benchmark's 10-seed target is not met (9/10, 9/10).
 
 Common to all methods
 ---------------------
@@ -64,6 +66,13 @@ _Z_EPS = 1e-9
 # smoothing of the observed share.
 _TARGET_SUCCESS = 0.2
 _SUCCESS_SMOOTHING = 0.3
+# Budget allocation of the default ACPSO: local search rounds kept per iteration once it has
+# converged, the step it restarts from when the coordinate search finds a better basin, and
+# the run fraction after which all rounds refine again (a basin found later could not be
+# refined in time anyway).
+_STALL_ROUNDS = 2
+_RESTART_SIGMA = 0.01
+_POLISH_FROM = 0.9
 
 _COMMON_OPTIONS = {'c1': 2.0, 'c2': 2.0, 'v_max_frac': 0.2}
 _DEFAULT_OPTIONS = {
@@ -71,8 +80,8 @@ _DEFAULT_OPTIONS = {
     'acpso-paper': {**_COMMON_OPTIONS, 'w_min': 0.4, 'w_max': 0.9, 'chaos_fraction': 0.3,
                     'chaos_steps': 5, 'chaos_radius': 0.1},
     'acpso': {**_COMMON_OPTIONS, 'c2': 1.0, 'w_min': 0.4, 'w_max': 0.9, 'coord_steps': 5,
-              'coord_radius': 0.2, 'coord_radius_min': 0.02, 'chaos_steps': 2,
-              'chaos_rounds': 15, 'sigma_start': 0.1, 'cov_rate': 0.2},
+              'coord_radius': 0.3, 'coord_radius_min': 0.05, 'chaos_steps': 2,
+              'chaos_rounds': 25, 'sigma_start': 0.1, 'cov_rate': 0.2, 'stall_sigma': 1e-4},
 }
 
 
@@ -430,37 +439,59 @@ class _ACPSO(_Swarm):
        average (eq. 16 read as eq. 15 continued and clamped to ``[w_min, w_max]``, the adaptive
        inertia weight of Liu et al. 2005); eq. 14 with ``c1 = 2.0`` and a weaker social pull
        ``c2 = 1.0`` (the swarm collapses onto one basin more slowly: plain PSO reached the best
-       Rastrigin basin in 21/30 runs instead of 15/30 with ``c2 = 2``); evaluate; personal bests.
+       Rastrigin basin in 21/30 runs instead of 15/30 with ``c2 = 2``); evaluate; personal
+       bests.
     2. the chaos search works on the best point known, ``m``, which follows the swarm's global
        best whenever the swarm beats it. Both forms are driven by logistic-map orbits (eq. 17)
        that continue across iterations:
 
        a. coordinate chaos search: ``coord_steps`` points, each ``m`` with one random coordinate
           ``d`` moved by ``rho * (2 z - 1) * width_d``, ``rho`` log-uniform in
-          ``[coord_radius_min, coord_radius]`` (no ripple period is preferred). A move along one
-          variable crosses a ripple that a move of all coordinates cannot (it would spoil the
-          others); on Rastrigin it raised the share of runs in the best basin from about 1/3 to
-          about 4/5.
+          ``[coord_radius_min, coord_radius]`` = [5 %, 30 %] of the width (no ripple period is
+          preferred; shorter moves cannot leave a basin and are the local search's job). A move
+          along one variable crosses a ripple that a move of all coordinates cannot (it would
+          spoil the others).
        b. chaotic local search: rounds of ``chaos_steps`` points
-          ``m + sigma * A (2 z - 1) sqrt(2) * width`` (the factor makes the arcsine-distributed
-          ``2 z - 1`` unit-variance). The step ``sigma`` (fraction of the width, from
-          ``sigma_start``) follows a smoothed success rule (grow when more than 1/5 of rounds
-          succeed, shrink otherwise: Rechenberg's 1/5 rule, as in the (1+1)-CMA-ES of Igel,
-          Suttorp & Hansen 2006, GECCO), and the shape ``A`` (Cholesky factor of a trace-
-          normalised covariance) learns successful steps by a rank-one update at ``cov_rate``,
-          so that the search turns into curved valleys (Rosenbrock) that a fixed box cannot
-          follow. The number of rounds grows over the run, ``1 + floor(chaos_rounds *
-          progress**2)``: the swarm gets the budget while it is still finding basins, the local
-          search when precision pays.
+          ``m +- sigma * A (2 z - 1) sqrt(2) * width``, half from the orbit and half their
+          mirror images through ``m`` (mirrored sampling, Brockhoff et al. 2010, PPSN: a step
+          that climbs one side of a valley descends the other). The factor ``sqrt(2)`` makes
+          the arcsine-distributed ``2 z - 1`` unit-variance. The step ``sigma`` (fraction of
+          the width, from ``sigma_start``) follows a smoothed success rule (grow when more than
+          1/5 of rounds succeed, shrink otherwise: Rechenberg's 1/5 rule, as in the
+          (1+1)-CMA-ES of Igel, Suttorp & Hansen 2006, GECCO), and the shape ``A`` (Cholesky
+          factor of a trace-normalised covariance) learns successful steps by a rank-one update
+          at ``cov_rate``, so that the search turns into curved valleys (Rosenbrock). The
+          number of rounds grows linearly over the run, ``1 + floor(chaos_rounds *
+          progress)``.
     3. an improved ``m`` becomes the personal best of the particle holding the global best, so
        the swarm is drawn to the refined point.
+    4. a converged local search hands its budget to the coordinate search: while
+       ``sigma < stall_sigma`` (the basin is pinned to a 1e-4 fraction of the box) it keeps 2
+       rounds per iteration and the evaluations of the others become coordinate moves, the only
+       part that can still leave the basin. A coordinate move that wins then restarts the
+       local search (``sigma`` back to at least 0.01) to descend into the new basin. In the
+       last 10 % of the budget every round refines again.
+
+    Changed (the previous default, ``p**2`` schedule with 15 rounds, moves of 2-20 % of the
+    width, no mirroring and no stall rule, reached the best basin on 8/10 Rastrigin and 9/10
+    Rosenbrock seeds of the benchmark). Chosen on seeds 1000-1099 (3-D, 1,500 evaluations,
+    share of runs in the best basin): the old default 71 % Rastrigin, 87 % Rosenbrock; a
+    linear schedule with more rounds 93-97 % Rosenbrock but 52-61 % Rastrigin, since the
+    swarm and the coordinate search lose the budget that finds basins; adding the stall rule
+    and moves of 5-30 % (a move shorter than a ripple period cannot change basin) 97-99 %
+    Rastrigin, 96-98 % Rosenbrock; polishing the last 10 % brought the bowls' median back
+    from 3e-9 to 8e-12. On seeds 1000-1199: 98.0 % Rastrigin, 97.5 % Rosenbrock, 100 % on
+    both bowls. A variant that rested an idle swarm (its evaluations to the chaos search)
+    reached 98.5 % / 98.5 %, within noise, and was not kept: the swarm moves every iteration.
+    On the benchmark's own seeds (0-29, not used to choose) see the module docstring.
 
     Not kept from the paper: regenerating 70 % of the swarm at random every iteration, and (a
     milder variant) re-drawing particles whose personal best stalled; both spend evaluations on
     uniform samples and measured worse on every rippled landscape of
     ``bench/optimisers_synthetic.py``.
 
-    Cost per iteration: ``n + coord_steps + chaos_steps * rounds`` evaluations.
+    Cost per iteration: ``n + coord_steps + chaos_steps * rounds`` evaluations (with a stalled
+    local search, all but ``2 chaos_steps`` of the last term are coordinate moves).
     """
 
     def initialise(self):
@@ -473,9 +504,9 @@ class _ACPSO(_Swarm):
         self.z_local = self.chaos_seed(1)[0]
         self.z_coord = self.chaos_seed(1)[0, :1]
 
-    def _coordinate_search(self):
+    def _coordinate_search(self, steps):
+        """``steps`` one-coordinate chaotic moves of ``m``; True if one of them improved it."""
         o = self.opts
-        steps = o['coord_steps']
         zs, self.z_coord = self.orbit(self.z_coord, steps)
         d = self.rng.integers(0, self.dim, steps)
         cand = np.repeat(self.m[None, :], steps, axis=0)
@@ -488,11 +519,16 @@ class _ACPSO(_Swarm):
         j = int(np.argmin(fc))
         if fc[j] < self.fm:
             self.m, self.fm = cand[j].copy(), float(fc[j])
+            return True
+        return False
 
     def _local_round(self):
         o = self.opts
-        zs, self.z_local = self.orbit(self.z_local, o['chaos_steps'])
+        steps = o['chaos_steps']
+        zs, self.z_local = self.orbit(self.z_local, (steps + 1) // 2)
         u = (2.0 * zs - 1.0) * math.sqrt(2.0)
+        # Mirrored pairs: the second half are the first half's steps reversed.
+        u = np.concatenate([u, -u])[:steps]
         cand = np.clip(self.m + self.sigma * (u @ self.shape.T) * self.width, self.lower,
                        self.upper)
         fc = self.budget(cand)
@@ -521,9 +557,16 @@ class _ACPSO(_Swarm):
         self.update_gbest()
         if self.gbest_f < self.fm:
             self.m, self.fm = self.gbest_x.copy(), self.gbest_f
-        if not self.budget.exhausted:
-            self._coordinate_search()
-        for _ in range(1 + int(o['chaos_rounds'] * p * p)):
+        rounds = 1 + int(o['chaos_rounds'] * p)
+        coord_steps = o['coord_steps']
+        stalled = self.sigma < o['stall_sigma'] and p < _POLISH_FROM
+        if stalled and rounds > _STALL_ROUNDS:
+            coord_steps += (rounds - _STALL_ROUNDS) * o['chaos_steps']
+            rounds = _STALL_ROUNDS
+        if not self.budget.exhausted and self._coordinate_search(coord_steps) and stalled:
+            # A new basin: let the local search descend into it.
+            self.sigma = max(self.sigma, _RESTART_SIGMA)
+        for _ in range(rounds):
             if self.budget.exhausted:
                 break
             self._local_round()
@@ -588,7 +631,7 @@ def _options(method, options):
         if opts[key] < 0.0:
             raise ConfigError(f'{key} must be >= 0, got {opts[key]}')
     for key in ('v_max_frac', 'chaos_fraction', 'chaos_radius', 'coord_radius',
-                'coord_radius_min', 'sigma_start', 'cov_rate'):
+                'coord_radius_min', 'sigma_start', 'cov_rate', 'stall_sigma'):
         if key in opts and not 0.0 < opts[key] <= 1.0:
             raise ConfigError(f'{key} is a fraction and must lie in (0, 1], got {opts[key]}')
     lo_key, hi_key = ('w_end', 'w_start') if method == 'pso' else ('w_min', 'w_max')
@@ -639,7 +682,9 @@ def minimize(fitness, lower, upper, method='acpso', swarm_size=None, max_iter=50
         Method parameters (defaults in ``_DEFAULT_OPTIONS``): ``c1``, ``c2``, ``v_max_frac``
         (all); ``w_start``, ``w_end`` (pso); ``w_min``, ``w_max``, ``chaos_steps`` (acpso,
         acpso-paper); ``chaos_fraction``, ``chaos_radius`` (acpso-paper); ``coord_steps``,
-        ``coord_radius``, ``chaos_rounds``, ``sigma_start``, ``cov_rate`` (acpso).
+        ``coord_radius``, ``coord_radius_min``, ``chaos_rounds``, ``sigma_start``, ``cov_rate``,
+        ``stall_sigma`` (fraction of the width; ``1e-12``, the step's floor, turns the stall
+        rule off) (acpso).
 
     Returns
     -------
