@@ -1,18 +1,28 @@
-"""Fitness evaluations per second: the compiled swarm path against the straightforward one.
+"""Fitness evaluations per second: the compiled swarm path against straightforward ones.
 
 Input: the ``fig6`` scenario, 20 s, at 100 Hz (2,001 samples) and at 1 kHz (20,001 samples),
 the bundled single-occupant config (``config/washout.yaml``) and the three-occupant SPAAG config
 (``config/spaag.yaml``, multi-occupant mode, drive task). A swarm of 30 random washout positions
 in the configured search box is evaluated at once by :class:`WashoutFitness` (numba, particles
-in parallel over the cores) and, as the straightforward reference, one
-:func:`~washout_ros.core.chain.simulate` per particle (:meth:`WashoutFitness.reference`: the
-chain's per-sample kernels, then the metrics in numpy), in the same process. The two are checked
-to agree (relative difference printed, must be below 1e-9).
+in parallel over the cores). Two baselines compute the same fitness in the same process:
+
+``per-sample``
+    The straightforward implementation: a Python loop over the samples through the live
+    nodes' streaming steps (``WashoutFilter.step``, ``PoseLimiter.step``, ``Perception.step``),
+    then the metrics and :func:`~washout_ros.core.fitness.combine`. One particle (it is slow).
+``simulate()``
+    One :func:`~washout_ros.core.chain.simulate` per particle (:meth:`WashoutFitness.reference`:
+    the chain's batch kernels, then the metrics in numpy).
+
+All three are checked to agree (largest relative difference printed; must be below 1e-9). The
+swarm is timed after a warm-up of at least 0.5 s of calls (the first calls after the set-up
+run while numpy's BLAS threads still spin, about 2.5 times slower); best of ``--repeats``.
 
 Target (issue): >= 5,000 evaluations/s at 100 Hz and >= 500/s at 1 kHz, single occupant.
 
-Run: ``python bench/fitness_throughput.py [--repeats 5]`` from the package root (about a
-minute, most of it the reference path at 1 kHz). Ends with one summary line of name=value pairs.
+Run: ``python bench/fitness_throughput.py [--repeats 20]`` from the package root (about half a
+minute, most of it the per-sample baseline at 1 kHz). Ends with one summary line of name=value
+pairs.
 """
 
 import argparse
@@ -28,10 +38,53 @@ sys.path.insert(0, ROOT)
 
 from washout_ros.core.chain import load_config  # noqa: E402
 from washout_ros.core.config import default_config_path  # noqa: E402
-from washout_ros.core.fitness import load_fitness_settings, WashoutFitness  # noqa: E402
+from washout_ros.core.fitness import (  # noqa: E402
+    combine,
+    load_fitness_settings,
+    WashoutFitness,
+)
+from washout_ros.core.perception import Perception  # noqa: E402
+from washout_ros.core.platform import leg_lengths, PoseLimiter  # noqa: E402
 from washout_ros.core.scenarios import make_scenario  # noqa: E402
+from washout_ros.core.washout import WashoutFilter  # noqa: E402
 
 SWARM = 30
+
+
+def per_sample_fitness(fit, x):
+    """The fitness of ``x`` (3,), one sample at a time through the streaming steps."""
+    config = fit.config
+    geometry = config.platform
+    values = []
+    for tr in fit.trajectories:
+        washout = WashoutFilter(config.washout, x, config.platform_centre_m)
+        limiter = PoseLimiter(geometry)
+        perception = Perception([config.occupant(n) for n in fit.names],
+                                config.platform_centre_m, config.washout.gravity_m_s2,
+                                config.washout.angular_acceleration_cutoff_hz)
+        stamps = tr.stamps
+        commanded, lengths = [], []
+        for k, stamp in enumerate(stamps):
+            pose = washout.step(stamp, tr.f[k], tr.w[k])[:6]
+            dt_s = (stamps[k] - stamps[k - 1] if k else stamps[1] - stamps[0]) * 1e-9
+            limited = limiter.step(pose, dt_s)
+            perception.step(stamp, tr.f[k], tr.w[k], limited.pose)
+            commanded.append(pose)
+            lengths.append(limited.lengths_m)
+        cmd_lengths = leg_lengths(geometry, np.array(commanded))
+        half = 0.5 * geometry.stroke_m
+        raw = {'usage': np.atleast_1d(np.mean(np.abs(np.array(lengths)
+                                                     - geometry.neutral_lengths_m).sum(1))),
+               'margins': np.concatenate([(cmd_lengths.min(0) - geometry.min_length_m) / half,
+                                          (geometry.max_length_m - cmd_lengths.max(0)) / half])}
+        for name in fit.names:
+            fid = perception.fidelity[name].result()
+            raw[name] = {'mse_f': np.atleast_1d(fid.mse_specific_force),
+                         'mse_w': np.atleast_1d(fid.mse_angular_velocity),
+                         'corr_f': np.atleast_1d(fid.correlation_specific_force)}
+        values.append(combine(raw, tr.common, fit.settings, fit.mode, fit.names, fit.master,
+                              geometry.stroke_m)[0][0])
+    return float(np.sum(values) if fit.aggregate == 'sum' else np.max(values))
 
 
 def measure(config_name, mode, rate_hz, repeats, reference_particles):
@@ -44,7 +97,9 @@ def measure(config_name, mode, rate_hz, repeats, reference_particles):
     setup_s = time.perf_counter() - t0
     rng = np.random.default_rng(0)
     X = rng.uniform(fit.lower, fit.upper, (SWARM, 3))
-    fast = fit(X)                               # compile / warm up
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < 0.5:      # compile, then warm up
+        fast = fit(X)
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
@@ -54,16 +109,21 @@ def measure(config_name, mode, rate_hz, repeats, reference_particles):
     t0 = time.perf_counter()
     slow = np.array([fit.reference(x) for x in X[:reference_particles]])
     slow_rate = reference_particles / (time.perf_counter() - t0)
-    err = float(np.max(np.abs(fast[:reference_particles] - slow) / np.abs(slow)))
-    print(f'{config_name:13s} {mode:6s} {rate_hz:6.0f} Hz  setup {setup_s:6.2f} s  '
-          f'swarm {fast_rate:8.0f} evals/s  simulate() {slow_rate:7.1f} evals/s  '
-          f'ratio {fast_rate / slow_rate:6.0f}  max rel diff {err:.1e}')
-    return fast_rate, slow_rate, err
+    t0 = time.perf_counter()
+    step = per_sample_fitness(fit, X[0])
+    step_rate = 1.0 / (time.perf_counter() - t0)
+    err = float(max(np.max(np.abs(fast[:reference_particles] - slow) / np.abs(slow)),
+                    abs(fast[0] - step) / abs(step)))
+    print(f'{config_name:13s} {mode:6s} {rate_hz:6.0f} Hz  setup {setup_s:5.2f} s  '
+          f'swarm {fast_rate:7.0f} evals/s  per-sample {step_rate:6.2f} evals/s  '
+          f'(ratio {fast_rate / step_rate:6.0f})  simulate() {slow_rate:6.1f} evals/s  '
+          f'(ratio {fast_rate / slow_rate:4.0f})  max rel diff {err:.1e}')
+    return fast_rate, step_rate, slow_rate, err
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    parser.add_argument('--repeats', type=int, default=5, help='timed swarm calls (best of)')
+    parser.add_argument('--repeats', type=int, default=20, help='timed swarm calls (best of)')
     args = parser.parse_args(argv)
     print(f'swarm of {SWARM}, fig6 20 s, numba threads {numba.get_num_threads()}, '
           f'{os.cpu_count()} CPUs')
@@ -72,15 +132,16 @@ def main(argv=None):
         for rate in (100.0, 1000.0):
             out[mode, rate] = measure(name, mode, rate, args.repeats,
                                       10 if rate < 500 else 3)
-    worst = max(v[2] for v in out.values())
+    worst = max(v[3] for v in out.values())
     ok = out['single', 100.0][0] >= 5000 and out['single', 1000.0][0] >= 500
     print()
     pairs = [f'single_100hz_evals_s={out["single", 100.0][0]:.0f}',
              f'single_1khz_evals_s={out["single", 1000.0][0]:.0f}',
              f'multi_100hz_evals_s={out["multi", 100.0][0]:.0f}',
              f'multi_1khz_evals_s={out["multi", 1000.0][0]:.0f}',
-             f'ratio_single_100hz={out["single", 100.0][0] / out["single", 100.0][1]:.0f}',
-             f'ratio_single_1khz={out["single", 1000.0][0] / out["single", 1000.0][1]:.0f}',
+             f'ratio_per_sample_100hz={out["single", 100.0][0] / out["single", 100.0][1]:.0f}',
+             f'ratio_per_sample_1khz={out["single", 1000.0][0] / out["single", 1000.0][1]:.0f}',
+             f'ratio_simulate_100hz={out["single", 100.0][0] / out["single", 100.0][2]:.0f}',
              f'max_rel_diff={worst:.1e}', f'target_met={ok}', f'values_agree={worst < 1e-9}']
     print(' '.join(pairs))
     return 0 if worst < 1e-9 else 1
