@@ -51,17 +51,18 @@ The vehicle side (each occupant's perception in the vehicle) and the common-posi
 do not depend on ``r_w``: one :func:`~washout_ros.core.chain.simulate` per trajectory at set-up.
 Eq. 5 is linear in ``r_w`` and the washout filters are linear, so the linear washout outputs are
 ``y(r) = y_0 + Y r``: four runs of the washout's own discrete system (``lti.ss_run`` on
-``washout_system``) at set-up, three multiply-adds per output and sample per particle after. Per
-particle, the non-linear rest runs compiled in one pass over the samples that stores nothing
-per sample, particles in parallel (numba ``prange``): the tilt coordination's clip and rate
-limit and the motion-reference-point shift (``washout.tilt_update``; the shift re-coded from
-``washout.washout_kernel``, checked equal to the filter in the tests), the steps of
-``platform.limit_run``, ``perception.head_motion_kernel``'s arithmetic and the vestibular model,
-the last two as banks of single-input blocks (per-axis: the zero entries of the full matrices
-contribute exact zeros, so the result is that of ``ss_run`` on them). The sines and cosines of
-the commanded angles serve the shift, the kinematics and, when the limits did not cut, the head
-motion. With ``angular_weight`` 0 (the default) the simulator's body rates and semicircular
-canals feed nothing and are left out.
+``washout_system``) at set-up, three multiply-adds per output and sample per particle after.
+The non-linear rest runs compiled in one pass over the samples that stores nothing per sample,
+in lockstep over one chunk of particles per core (numba ``prange``). Per particle: the tilt
+coordination's clip and rate limit (``washout.tilt_update``), the motion-reference-point shift
+(re-coded from ``washout.washout_kernel``, checked equal to the filter in the tests) and the
+steps of ``platform.limit_run``; the sines and cosines of the commanded angles serve the shift,
+the kinematics and, when the limits did not cut, the head motion. Then for the whole chunk at
+once: ``perception.head_motion_kernel``'s arithmetic and the vestibular model as banks of
+single-input blocks (the innermost loop runs over particles, so it vectorises; per axis, the
+zero entries of the full matrices contribute exact zeros, so the result is that of ``ss_run``
+on them) and the metrics. With ``angular_weight`` 0 (the default) the simulator's body rates and
+semicircular canals feed nothing and are left out.
 """
 
 from dataclasses import dataclass, field, fields, replace
@@ -235,124 +236,160 @@ def load_fitness_settings(path=None):
 # ---------------------------------------------------------------------------------------------
 
 @numba.njit(cache=True, inline='always')
-def _block_step(b, j, u, xs, ups, propagate, y):
-    """One sample of a bank of single-input, single-output blocks, in place.
+def _bank_step(b, j, u, xs, ups, propagate, y):
+    """One sample of a bank of single-input, single-output blocks for P particles, in place.
 
     ``b`` = ``(phi, p, q, c, d, states, inputs, outputs, index)`` of :func:`_block_stacks`:
     ``phi`` (G, K, nb, nb), ``p``/``q`` (G, K, nb, 1), ``c`` (G, 1, nb), ``d`` (G, 1, 1), the
     blocks zero-padded to ``nb`` <= 3 states, and their indices into the full system; ``j`` the
-    entry of this sample's interval. ``u`` (m,) the full input, ``xs`` (G, 3) and ``ups`` (G,)
-    the block states and previous inputs (updated), ``y`` (p,) receives the output. The
-    recursion is ``lti.foh_sample``'s written out, term for term in the same order; the padded
-    entries are exact zeros, so the result is that of ``ss_run`` on the full matrices (checked
-    in the tests).
+    entry of this sample's interval. Particles are the last axis: ``u`` (m, P) the full input,
+    ``xs`` (G, 3, P) and ``ups`` (G, P) the block states and previous inputs (updated), ``y``
+    (p, P) receives the output. The recursion is ``lti.foh_sample``'s written out, term for
+    term in the same order (so the innermost loop, over particles, vectorises and every
+    particle's result is what it would be alone); the padded entries are exact zeros, so the
+    result is that of ``ss_run`` on the full matrices (checked in the tests).
     """
     f, p, q, c, d, inputs, outputs = b[0], b[1], b[2], b[3], b[4], b[6], b[7]
     nb = f.shape[2]
-    # Plain indexing, no views (a view costs a reference count per block and sample).
+    n_p = u.shape[1]
     for g in range(f.shape[0]):
-        ub = u[inputs[g, 0]]
-        x0, x1, x2 = xs[g, 0], xs[g, 1], xs[g, 2]
-        if propagate:
-            up = ups[g]
-            if nb == 1:
-                x0 = 0.0 + f[g, j, 0, 0] * x0 + (p[g, j, 0, 0] * up + q[g, j, 0, 0] * ub)
-            elif nb == 2:
-                n0 = (0.0 + f[g, j, 0, 0] * x0 + f[g, j, 0, 1] * x1
-                      + (p[g, j, 0, 0] * up + q[g, j, 0, 0] * ub))
-                n1 = (0.0 + f[g, j, 1, 0] * x0 + f[g, j, 1, 1] * x1
-                      + (p[g, j, 1, 0] * up + q[g, j, 1, 0] * ub))
-                x0, x1 = n0, n1
-            else:
-                n0 = (0.0 + f[g, j, 0, 0] * x0 + f[g, j, 0, 1] * x1 + f[g, j, 0, 2] * x2
-                      + (p[g, j, 0, 0] * up + q[g, j, 0, 0] * ub))
-                n1 = (0.0 + f[g, j, 1, 0] * x0 + f[g, j, 1, 1] * x1 + f[g, j, 1, 2] * x2
-                      + (p[g, j, 1, 0] * up + q[g, j, 1, 0] * ub))
-                n2 = (0.0 + f[g, j, 2, 0] * x0 + f[g, j, 2, 1] * x1 + f[g, j, 2, 2] * x2
-                      + (p[g, j, 2, 0] * up + q[g, j, 2, 0] * ub))
-                x0, x1, x2 = n0, n1, n2
-            xs[g, 0], xs[g, 1], xs[g, 2] = x0, x1, x2
+        i_in = inputs[g, 0]
+        i_out = outputs[g, 0]
+        d0 = d[g, 0, 0]
+        c0, c1 = c[g, 0, 0], c[g, 0, min(1, nb - 1)]
+        c2 = c[g, 0, min(2, nb - 1)]
+        f00, f01, f02 = f[g, j, 0, 0], f[g, j, 0, min(1, nb - 1)], f[g, j, 0, min(2, nb - 1)]
+        p0, q0 = p[g, j, 0, 0], q[g, j, 0, 0]
         if nb == 1:
-            acc = 0.0 + c[g, 0, 0] * x0
+            for k in range(n_p):
+                ub = u[i_in, k]
+                x0 = xs[g, 0, k]
+                if propagate:
+                    x0 = 0.0 + f00 * x0 + (p0 * ups[g, k] + q0 * ub)
+                    xs[g, 0, k] = x0
+                y[i_out, k] = 0.0 + c0 * x0 + d0 * ub
+                ups[g, k] = ub
         elif nb == 2:
-            acc = 0.0 + c[g, 0, 0] * x0 + c[g, 0, 1] * x1
+            f10, f11 = f[g, j, 1, 0], f[g, j, 1, 1]
+            p1, q1 = p[g, j, 1, 0], q[g, j, 1, 0]
+            for k in range(n_p):
+                ub = u[i_in, k]
+                x0, x1 = xs[g, 0, k], xs[g, 1, k]
+                if propagate:
+                    up = ups[g, k]
+                    n0 = 0.0 + f00 * x0 + f01 * x1 + (p0 * up + q0 * ub)
+                    n1 = 0.0 + f10 * x0 + f11 * x1 + (p1 * up + q1 * ub)
+                    x0, x1 = n0, n1
+                    xs[g, 0, k], xs[g, 1, k] = x0, x1
+                y[i_out, k] = 0.0 + c0 * x0 + c1 * x1 + d0 * ub
+                ups[g, k] = ub
         else:
-            acc = 0.0 + c[g, 0, 0] * x0 + c[g, 0, 1] * x1 + c[g, 0, 2] * x2
-        y[outputs[g, 0]] = acc + d[g, 0, 0] * ub
-        ups[g] = ub
+            f10, f11, f12 = f[g, j, 1, 0], f[g, j, 1, 1], f[g, j, 1, 2]
+            f20, f21, f22 = f[g, j, 2, 0], f[g, j, 2, 1], f[g, j, 2, 2]
+            p1, q1 = p[g, j, 1, 0], q[g, j, 1, 0]
+            p2, q2 = p[g, j, 2, 0], q[g, j, 2, 0]
+            for k in range(n_p):
+                ub = u[i_in, k]
+                x0, x1, x2 = xs[g, 0, k], xs[g, 1, k], xs[g, 2, k]
+                if propagate:
+                    up = ups[g, k]
+                    n0 = 0.0 + f00 * x0 + f01 * x1 + f02 * x2 + (p0 * up + q0 * ub)
+                    n1 = 0.0 + f10 * x0 + f11 * x1 + f12 * x2 + (p1 * up + q1 * ub)
+                    n2 = 0.0 + f20 * x0 + f21 * x1 + f22 * x2 + (p2 * up + q2 * ub)
+                    x0, x1, x2 = n0, n1, n2
+                    xs[g, 0, k], xs[g, 1, k], xs[g, 2, k] = x0, x1, x2
+                y[i_out, k] = 0.0 + c0 * x0 + c1 * x1 + c2 * x2 + d0 * ub
+                ups[g, k] = ub
 
 
 @numba.njit(cache=True, inline='always')
-def _block_state(b, x, xs):
-    """Scatter a full state ``x`` (n,) into block states ``xs`` (G, 3)."""
+def _bank_state(b, x, xs, k):
+    """Scatter a full state ``x`` (n,) into particle ``k`` of the block states ``xs``."""
     states = b[5]
     for g in range(states.shape[0]):
         for i in range(3):
-            xs[g, i] = x[states[g, i]] if i < states.shape[1] and states[g, i] >= 0 else 0.0
+            xs[g, i, k] = x[states[g, i]] if i < states.shape[1] and states[g, i] >= 0 else 0.0
 
 
 @numba.njit(cache=True)
 def _block_ss(b, u, x):
-    """:func:`_block_step` over a block of samples from the full state ``x`` (n,); the first
-    sample is not propagated. Returns ``y`` (N, p) (the tests compare it with ``ss_run``)."""
+    """:func:`_bank_step` over a block of samples, one particle, from the full state ``x``
+    (n,); the first sample is not propagated. Returns ``y`` (N, p) (the tests compare it with
+    ``ss_run``)."""
     outputs, index = b[7], b[8]
     n_out = 0
     for g in range(outputs.shape[0]):
         n_out = max(n_out, outputs[g, 0] + 1)
     y = np.empty((u.shape[0], n_out))
-    xs = np.empty((outputs.shape[0], 3))
-    ups = np.zeros(outputs.shape[0])
-    _block_state(b, x, xs)
+    xs = np.empty((outputs.shape[0], 3, 1))
+    ups = np.zeros((outputs.shape[0], 1))
+    uk = np.empty((u.shape[1], 1))
+    yk = np.empty((n_out, 1))
+    _bank_state(b, x, xs, 0)
     for k in range(u.shape[0]):
-        _block_step(b, index[k], u[k], xs, ups, k > 0, y[k])
+        for i in range(u.shape[1]):
+            uk[i, 0] = u[k, i]
+        _bank_step(b, index[k], uk, xs, ups, k > 0, yk)
+        for i in range(n_out):
+            y[k, i] = yk[i, 0]
     return y
 
 
 # error_model='numpy': no zero-division checks in the hot loop (every interval is > 0 here).
 @numba.njit(cache=True, error_model='numpy')
-def _particle(lin, r, offset, dt_s, gravity, tilt_max, tilt_rate_max, joints, limits, neutral,
-              hb, heads, h_ss, vb, oto_ss, veh_f, veh_w, veh_stats, weights_dt, angular, out):
-    """Metrics of one washout position on one trajectory; ``out`` receives them.
+def _particles(X, centre, lin, dt_s, gravity, tilt_max, tilt_rate_max, joints, limits, neutral,
+               hb, heads, h_ss, vb, oto_ss, veh_f, veh_w, veh_stats, weights_dt, angular, out):
+    """Metrics of washout positions ``X`` (P, 3) on one trajectory, in lockstep; ``out``
+    (P, 13 + 3 H) receives them.
 
-    One pass over the samples, nothing stored per sample: the commanded pose from the linear
-    responses ``lin`` (N, 8, 4) (per sample the eight kept outputs, ``_LIN_ROWS``, at ``r = 0``
-    and per unit of ``r_x, r_y, r_z``) with the tilt and reference-point arithmetic of
-    ``washout.washout_kernel``; the steps of ``platform.limit_run``; the simulator head motion of
-    ``perception.head_motion_kernel`` (``hb``: its block system); each head's vestibular model
-    (``vb``) and the metrics. The trigonometry of the commanded angles serves the reference-point
-    shift, the kinematics and (when the limits did not cut) the head motion.
+    One pass over the samples, nothing stored per sample. Per sample and particle (scalar): the
+    commanded pose from the linear responses ``lin`` (N, 8, 4) (per sample the eight kept
+    outputs, ``_LIN_ROWS``, at ``r = 0`` and per unit of ``r_x, r_y, r_z``) with the tilt and
+    reference-point arithmetic of ``washout.washout_kernel``, and the steps of
+    ``platform.limit_run``; the sines and cosines of the commanded angles serve the shift, the
+    kinematics and (when the limits did not cut) the head motion. Then for all particles at
+    once (vectorised over particles): the simulator head motion of
+    ``perception.head_motion_kernel`` (``hb``: its block system), each head's vestibular model
+    (``vb``) and the metrics.
 
     ``out``: usage (mean sum |l - l_neutral|), 12 worst normalised length margins of the
     commanded poses (min side legs 1-6, max side legs 1-6), then per head mse_f, mse_w, corr_f.
     Without ``angular``, ``hb`` and ``vb`` hold only the specific-force blocks and mse_w is NaN.
     """
+    n_p = X.shape[0]
     n = lin.shape[0]
     n_heads = heads.shape[0]
     h0, lmin, lmax, rmax = limits[0], limits[1], limits[2], limits[3]
     half = 0.5 * (lmax - lmin)
-    shifted = offset[0] != 0.0 or offset[1] != 0.0 or offset[2] != 0.0
+    # per particle, across samples
+    tilts = np.zeros((n_p, 2))
+    states = np.empty((n_p, 12))
+    for k in range(n_p):
+        for j in range(6):
+            states[k, j] = 0.0
+            states[k, 6 + j] = neutral[j]
+    lo = np.full((n_p, 6), np.inf)
+    hi = np.full((n_p, 6), -np.inf)
+    usage = np.zeros(n_p)
+    # scratch of the scalar part
     y8 = np.empty(8)
-    tilt = np.zeros(2)
-    cmd = np.empty(6)
+    tilt = np.empty(2)
     state = np.empty(12)
-    for j in range(6):
-        state[j] = 0.0
-        state[6 + j] = neutral[j]
+    cmd = np.empty(6)
     rot = np.empty((3, 3))
     arm = np.empty((6, 3))
     vec = np.empty((6, 3))
     lengths = np.empty(6)
     work = np.empty((5, 6))
     row = np.empty(22)
-    lo = np.full(6, np.inf)
-    hi = np.full(6, -np.inf)
-    usage = 0.0
-    # head motion: inputs head positions (3 per head) and Euler angles; block states
+    # per sample, particles last: head-motion inputs and outputs, rotations, roll/pitch trig
     m_h = 3 * n_heads + 3
-    u_h = np.empty(m_h)
-    y_h = np.empty(m_h)
-    xs_h = np.empty((hb[0].shape[0], 3))
-    ups_h = np.zeros(hb[0].shape[0])
+    u_h = np.empty((m_h, n_p))
+    y_h = np.empty((m_h, n_p))
+    rots = np.empty((9, n_p))
+    trig = np.empty((4, n_p))
+    xs_h = np.empty((hb[0].shape[0], 3, n_p))
+    ups_h = np.zeros((hb[0].shape[0], n_p))
     x_h = np.empty(h_ss.shape[0])
     # vestibular model per head
     n_v = 0
@@ -360,123 +397,155 @@ def _particle(lin, r, offset, dt_s, gravity, tilt_max, tilt_rate_max, joints, li
         for i in range(vb[5].shape[1]):
             n_v = max(n_v, vb[5][g, i] + 1)
     x_v = np.zeros(max(n_v, oto_ss.shape[0]))
-    u_v = np.empty(6)
-    y_v = np.empty(6)
-    xs_v = np.empty((n_heads, vb[0].shape[0], 3))
-    ups_v = np.zeros((n_heads, vb[0].shape[0]))
-    # metrics per head: squared errors, covariance, shifted sums for the simulator variance
-    sq_f = np.zeros(n_heads)
-    sq_w = np.zeros(n_heads)
-    cov = np.zeros(n_heads)
-    sum_b = np.zeros((n_heads, 3))
-    sum_bb = np.zeros(n_heads)
+    u_v = np.empty((6, n_p))
+    y_v = np.empty((6, n_p))
+    xs_v = np.empty((n_heads, vb[0].shape[0], 3, n_p))
+    ups_v = np.zeros((n_heads, vb[0].shape[0], n_p))
+    # metrics per head and particle: squared errors, covariance, shifted simulator sums
+    sq_f = np.zeros((n_heads, n_p))
+    sq_w = np.zeros((n_heads, n_p))
+    cov = np.zeros((n_heads, n_p))
+    sum_b = np.zeros((n_heads, 3, n_p))
+    sum_bb = np.zeros((n_heads, n_p))
     for k in range(n):
-        for j in range(8):
-            y8[j] = lin[k, j, 0] + lin[k, j, 1] * r[0] + lin[k, j, 2] * r[1] + lin[k, j, 3] * r[2]
-        tilt_update(y8[3], y8[4], gravity, tilt_max, tilt_rate_max, dt_s[k] if k > 0 else 0.0,
-                    tilt)
-        cmd[3] = y8[5] + tilt[0]
-        cmd[4] = y8[6] + tilt[1]
-        cmd[5] = y8[7]
-        cr, sr = math.cos(cmd[3]), math.sin(cmd[3])
-        cp, sp = math.cos(cmd[4]), math.sin(cmd[4])
-        cy, sy = math.cos(cmd[5]), math.sin(cmd[5])
-        _fill_rotation(cr, sr, cp, sp, cy, sy, rot)
-        for i in range(3):
-            cmd[i] = y8[i]
-            if shifted:
-                cmd[i] -= (rot[i, 0] * offset[0] + rot[i, 1] * offset[1]
-                           + rot[i, 2] * offset[2]) - offset[i]
-        # platform.limit_run's sequence, with the rotation already at hand (inputs are finite
-        # and intervals positive by construction)
-        _legs_rotated(joints, h0, cmd, rot, arm, vec, lengths, False)
-        if limit_passes(lengths, state, dt_s[k], lmin, lmax, rmax):
-            limit_accept(cmd, lengths, dt_s[k], state, row)
-        else:
-            limit_cut(joints, limits, cmd, dt_s[k], state, rot, arm, vec, lengths, work, row)
-            cr, sr = math.cos(row[3]), math.sin(row[3])
-            cp, sp = math.cos(row[4]), math.sin(row[4])
-            cy, sy = math.cos(row[5]), math.sin(row[5])
+        dtk = dt_s[k]
+        for q in range(n_p):
+            r0, r1, r2 = X[q, 0], X[q, 1], X[q, 2]
+            for j in range(8):
+                y8[j] = lin[k, j, 0] + lin[k, j, 1] * r0 + lin[k, j, 2] * r1 + lin[k, j, 3] * r2
+            tilt[0] = tilts[q, 0]
+            tilt[1] = tilts[q, 1]
+            tilt_update(y8[3], y8[4], gravity, tilt_max, tilt_rate_max, dtk if k > 0 else 0.0,
+                        tilt)
+            tilts[q, 0] = tilt[0]
+            tilts[q, 1] = tilt[1]
+            cmd[3] = y8[5] + tilt[0]
+            cmd[4] = y8[6] + tilt[1]
+            cmd[5] = y8[7]
+            cr, sr = math.cos(cmd[3]), math.sin(cmd[3])
+            cp, sp = math.cos(cmd[4]), math.sin(cmd[4])
+            cy, sy = math.cos(cmd[5]), math.sin(cmd[5])
             _fill_rotation(cr, sr, cp, sp, cy, sy, rot)
-        for j in range(6):
-            usage += abs(row[6 + j] - neutral[j])
-            lo[j] = min(lo[j], lengths[j])
-            hi[j] = max(hi[j], lengths[j])
-        # simulator head motion (perception.head_motion_kernel)
-        for h in range(n_heads):
+            o0, o1, o2 = r0 - centre[0], r1 - centre[1], r2 - centre[2]
+            shifted = o0 != 0.0 or o1 != 0.0 or o2 != 0.0
             for i in range(3):
-                u_h[3 * h + i] = row[i] + (rot[i, 0] * heads[h, 0] + rot[i, 1] * heads[h, 1]
-                                           + rot[i, 2] * heads[h, 2])
-        u_h[3 * n_heads] = row[3]
-        u_h[3 * n_heads + 1] = row[4]
-        u_h[3 * n_heads + 2] = row[5]
-        if k == 0:
-            # derivative states at the steady state of the first pose
-            for i in range(h_ss.shape[0]):
-                acc = 0.0
-                for j in range(m_h):
-                    acc += h_ss[i, j] * u_h[j]
-                x_h[i] = acc
-            _block_state(hb, x_h, xs_h)
-        _block_step(hb, hb[8][k], u_h, xs_h, ups_h, k > 0, y_h)
+                cmd[i] = y8[i]
+                if shifted:
+                    cmd[i] -= (rot[i, 0] * o0 + rot[i, 1] * o1 + rot[i, 2] * o2) - (
+                        o0 if i == 0 else (o1 if i == 1 else o2))
+            # platform.limit_run's steps, with the rotation already at hand (inputs are
+            # finite and intervals positive by construction)
+            for j in range(12):
+                state[j] = states[q, j]
+            _legs_rotated(joints, h0, cmd, rot, arm, vec, lengths, False)
+            if limit_passes(lengths, state, dtk, lmin, lmax, rmax, row):
+                limit_accept(cmd, lengths, state, row)
+            else:
+                limit_cut(joints, limits, cmd, dtk, state, rot, arm, vec, lengths, work, row)
+                cr, sr = math.cos(row[3]), math.sin(row[3])
+                cp, sp = math.cos(row[4]), math.sin(row[4])
+                cy, sy = math.cos(row[5]), math.sin(row[5])
+                _fill_rotation(cr, sr, cp, sp, cy, sy, rot)
+            for j in range(12):
+                states[q, j] = state[j]
+            for j in range(6):
+                usage[q] += abs(row[6 + j] - neutral[j])
+                lo[q, j] = min(lo[q, j], lengths[j])
+                hi[q, j] = max(hi[q, j], lengths[j])
+            # inputs of the simulator head motion (perception.head_motion_kernel)
+            for h in range(n_heads):
+                for i in range(3):
+                    u_h[3 * h + i, q] = row[i] + (rot[i, 0] * heads[h, 0]
+                                                  + rot[i, 1] * heads[h, 1]
+                                                  + rot[i, 2] * heads[h, 2])
+            u_h[3 * n_heads, q] = row[3]
+            u_h[3 * n_heads + 1, q] = row[4]
+            u_h[3 * n_heads + 2, q] = row[5]
+            for i in range(3):
+                for j in range(3):
+                    rots[3 * i + j, q] = rot[i, j]
+            trig[0, q], trig[1, q], trig[2, q], trig[3, q] = cr, sr, cp, sp
+            if k == 0:
+                # derivative states at the steady state of the first pose
+                for i in range(h_ss.shape[0]):
+                    acc = 0.0
+                    for j in range(m_h):
+                        acc += h_ss[i, j] * u_h[j, q]
+                    x_h[i] = acc
+                _bank_state(hb, x_h, xs_h, q)
+        _bank_step(hb, hb[8][k], u_h, xs_h, ups_h, k > 0, y_h)
         if angular:
-            dr, dp, dy = y_h[3 * n_heads], y_h[3 * n_heads + 1], y_h[3 * n_heads + 2]
-            u_v[3] = dr - sp * dy
-            u_v[4] = cr * dp + sr * cp * dy
-            u_v[5] = -sr * dp + cr * cp * dy
+            for q in range(n_p):
+                cr, sr, cp, sp = trig[0, q], trig[1, q], trig[2, q], trig[3, q]
+                dr, dp, dy = y_h[3 * n_heads, q], y_h[3 * n_heads + 1, q], y_h[3 * n_heads + 2, q]
+                u_v[3, q] = dr - sp * dy
+                u_v[4, q] = cr * dp + sr * cp * dy
+                u_v[5, q] = -sr * dp + cr * cp * dy
         wk = weights_dt[k]
         for h in range(n_heads):
-            a0 = y_h[3 * h]
-            a1 = y_h[3 * h + 1]
-            a2 = y_h[3 * h + 2] + gravity
-            for i in range(3):
-                u_v[i] = rot[0, i] * a0 + rot[1, i] * a1 + rot[2, i] * a2
+            for q in range(n_p):
+                a0 = y_h[3 * h, q]
+                a1 = y_h[3 * h + 1, q]
+                a2 = y_h[3 * h + 2, q] + gravity
+                for i in range(3):
+                    u_v[i, q] = rots[i, q] * a0 + rots[3 + i, q] * a1 + rots[6 + i, q] * a2
             if k == 0:
                 # otolith states at the steady state of the first specific force
-                for i in range(n_v):
-                    x_v[i] = 0.0
-                for i in range(oto_ss.shape[0]):
-                    acc = 0.0
-                    for j in range(3):
-                        acc += oto_ss[i, j] * u_v[j]
-                    x_v[i] = acc
-                _block_state(vb, x_v, xs_v[h])
-            _block_step(vb, vb[8][k], u_v, xs_v[h], ups_v[h], k > 0, y_v)
+                for q in range(n_p):
+                    for i in range(x_v.shape[0]):
+                        x_v[i] = 0.0
+                    for i in range(oto_ss.shape[0]):
+                        acc = 0.0
+                        for j in range(3):
+                            acc += oto_ss[i, j] * u_v[j, q]
+                        x_v[i] = acc
+                    _bank_state(vb, x_v, xs_v[h], q)
+            _bank_step(vb, vb[8][k], u_v, xs_v[h], ups_v[h], k > 0, y_v)
             for i in range(3):
-                e = veh_f[h, k, i] - y_v[i]
-                sq_f[h] += wk * e * e
+                va = veh_f[h, k, i]
+                ma = veh_stats[h, i]
+                for q in range(n_p):
+                    e = va - y_v[i, q]
+                    sq_f[h, q] += wk * e * e
+                    db = y_v[i, q] - ma
+                    cov[h, q] += (va - ma) * db
+                    sum_b[h, i, q] += db
+                    sum_bb[h, q] += db * db
                 if angular:
-                    e = veh_w[h, k, i] - y_v[3 + i]
-                    sq_w[h] += wk * e * e
-                da = veh_f[h, k, i] - veh_stats[h, i]
-                db = y_v[i] - veh_stats[h, i]
-                cov[h] += da * db
-                sum_b[h, i] += db
-                sum_bb[h] += db * db
-    out[0] = usage / n
-    for j in range(6):
-        out[1 + j] = (lo[j] - lmin) / half
-        out[7 + j] = (lmax - hi[j]) / half
-    for h in range(n_heads):
-        var_b = sum_bb[h]
-        for i in range(3):
-            var_b -= sum_b[h, i] * sum_b[h, i] / n
-        den = math.sqrt(veh_stats[h, 3] * max(var_b, 0.0))
-        o = 13 + _N_HEAD * h
-        out[o] = sq_f[h]
-        out[o + 1] = sq_w[h] if angular else np.nan
-        out[o + 2] = cov[h] / den if den > 1e-300 else 0.0
+                    vw = veh_w[h, k, i]
+                    for q in range(n_p):
+                        e = vw - y_v[3 + i, q]
+                        sq_w[h, q] += wk * e * e
+    for q in range(n_p):
+        out[q, 0] = usage[q] / n
+        for j in range(6):
+            out[q, 1 + j] = (lo[q, j] - lmin) / half
+            out[q, 7 + j] = (lmax - hi[q, j]) / half
+        for h in range(n_heads):
+            var_b = sum_bb[h, q]
+            for i in range(3):
+                var_b -= sum_b[h, i, q] * sum_b[h, i, q] / n
+            den = math.sqrt(veh_stats[h, 3] * max(var_b, 0.0))
+            o = 13 + _N_HEAD * h
+            out[q, o] = sq_f[h, q]
+            out[q, o + 1] = sq_w[h, q] if angular else np.nan
+            out[q, o + 2] = cov[h, q] / den if den > 1e-300 else 0.0
 
 
-@numba.njit(cache=True, parallel=True, error_model='numpy')
-def _swarm(X, centre, lin, dt_s, gravity, tilt_max, tilt_rate_max, joints, limits, neutral,
-           hb, heads, h_ss, vb, oto_ss, veh_f, veh_w, veh_stats, weights_dt, angular, out):
-    for i in numba.prange(X.shape[0]):
-        r = X[i].copy()
-        offset = r - centre
-        _particle(lin, r, offset, dt_s, gravity, tilt_max, tilt_rate_max, joints, limits,
-                  neutral, hb, heads, h_ss, vb, oto_ss, veh_f, veh_w, veh_stats, weights_dt,
-                  angular, out[i])
+@numba.njit(cache=True, parallel=True)
+def _swarm(n_chunks, X, centre, lin, dt_s, gravity, tilt_max, tilt_rate_max, joints, limits,
+           neutral, hb, heads, h_ss, vb, oto_ss, veh_f, veh_w, veh_stats, weights_dt, angular,
+           out):
+    # one lockstep chunk of particles per thread (n_chunks: the thread count)
+    n_chunks = max(1, min(X.shape[0], n_chunks))
+    size = (X.shape[0] + n_chunks - 1) // n_chunks
+    for c in numba.prange(n_chunks):
+        a = c * size
+        b = min(X.shape[0], a + size)
+        if a < b:
+            _particles(X[a:b], centre, lin, dt_s, gravity, tilt_max, tilt_rate_max, joints,
+                       limits, neutral, hb, heads, h_ss, vb, oto_ss, veh_f, veh_w, veh_stats,
+                       weights_dt, angular, out[a:b])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -839,7 +908,7 @@ class WashoutFitness:
         X, _ = self._check_positions(X)
         tr = self.trajectories[trajectory]
         out = np.empty((X.shape[0], 13 + _N_HEAD * len(self.names)))
-        _swarm(X, self.common_position_m, *tr.arrays, out)
+        _swarm(numba.get_num_threads(), X, self.common_position_m, *tr.arrays, out)
         raw = {'usage': out[:, 0], 'margins': out[:, 1:13]}
         for h, nm in enumerate(self.names):
             o = 13 + _N_HEAD * h

@@ -392,8 +392,8 @@ def limit_run(joints, limits, poses, dt_s, state):
             limit_hold(state, row)
         else:
             _legs(joints, h0, pose, r, arm, vec, lengths)
-            if limit_passes(lengths, state, dt, lmin, lmax, rmax):
-                limit_accept(pose, lengths, dt, state, row)
+            if limit_passes(lengths, state, dt, lmin, lmax, rmax, row):
+                limit_accept(pose, lengths, state, row)
             else:
                 limit_cut(joints, limits, pose, dt, state, r, arm, vec, lengths, work, row)
         for j in range(22):
@@ -421,22 +421,25 @@ def limit_hold(state, out):
 
 
 @numba.njit(cache=True, inline='always')
-def limit_passes(lengths, state, dt, lmin, lmax, rmax):
-    """Whether the commanded ``lengths`` (6,) are inside the length and rate limits."""
-    # The rate tested is computed exactly as the rate reported, so the bound holds bit-exactly.
+def limit_passes(lengths, state, dt, lmin, lmax, rmax, out):
+    """Whether the commanded ``lengths`` (6,) are inside the length and rate limits; their
+    rates go to ``out[12:18]`` (the row's rates, kept by :func:`limit_accept`)."""
+    # The rate tested is the rate reported, so the bound holds bit-exactly.
+    ok = True
     for i in range(6):
-        if not (lmin <= lengths[i] <= lmax and abs((lengths[i] - state[6 + i]) / dt) <= rmax):
-            return False
-    return True
+        rate = (lengths[i] - state[6 + i]) / dt
+        out[12 + i] = rate
+        ok = ok and lmin <= lengths[i] <= lmax and abs(rate) <= rmax
+    return ok
 
 
 @numba.njit(cache=True, inline='always')
-def limit_accept(pose, lengths, dt, state, out):
-    """The commanded pose passes unchanged: ``out`` (22,) row and the new ``state``."""
+def limit_accept(pose, lengths, state, out):
+    """The commanded pose passes unchanged: ``out`` (22,) row (its rates written by
+    :func:`limit_passes`) and the new ``state``."""
     for j in range(6):
         out[j] = pose[j]
         out[6 + j] = lengths[j]
-        out[12 + j] = (lengths[j] - state[6 + j]) / dt
         state[j] = pose[j]
         state[6 + j] = lengths[j]
     out[18], out[19], out[20], out[21] = 1.0, 1.0, 1.0, 0.0
