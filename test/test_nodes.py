@@ -619,3 +619,16 @@ def test_start_up_values_get_the_same_checks_as_a_set(ros):
     with pytest.raises(ConfigError, match='neutral pose is not strictly inside'):
         InverseKinematicsNode(context=ros.context, parameter_overrides=[
             Parameter('platform.min_length_m', value=1.5)])
+
+
+@pytest.mark.parametrize('module', ['graph', 'washout_filter', 'inverse_kinematics',
+                                    'sensation_evaluator', 'vehicle_model', 'recorder'])
+@pytest.mark.parametrize('flag', [['--help'], ['-h'], ['--ros-args', '-p', 'a:=1', '--help']])
+def test_help_explains_and_does_not_start_the_node(module, flag, capsys):
+    import importlib
+    mod = importlib.import_module(f'washout_ros.nodes.{module}')
+    assert mod.main([module] + flag) == 0
+    out = capsys.readouterr().out
+    assert out.startswith(f'usage: ros2 run washout_ros {module} ')
+    assert mod.__doc__.strip().splitlines()[0] in out
+    assert not rclpy.ok()       # nothing was initialised, so nothing ran

@@ -396,13 +396,37 @@ def spin_until_shutdown(executor, condition=None):
             break
 
 
+def print_help_if_asked(args, doc):
+    """True (after printing ``doc``) if the non-ROS arguments ask for ``-h``/``--help``.
+
+    A ROS node ignores arguments outside ``--ros-args``, so without this ``--help`` would start
+    the node (and, for ``washout_graph``, drive a simulation) instead of explaining it.
+    """
+    from rclpy.utilities import remove_ros_args
+    argv = list(sys.argv if args is None else args)
+    try:
+        user = remove_ros_args(argv)[1:]
+    except RuntimeError:    # malformed ROS arguments (rclpy.init reports them), --help inside
+        user = argv[1:]
+    if not any(a in ('-h', '--help') for a in user):
+        return False
+    name = os.path.basename(argv[0]) if argv else 'node'
+    print(f'usage: ros2 run washout_ros {name} [--ros-args -p NAME:=VALUE ... '
+          '--params-file FILE]\n')
+    print((doc or '').strip())
+    return True
+
+
 def run(factory, args=None):
     """``rclpy.init``, build the node(s), spin until Ctrl-C or shutdown, clean up.
 
     ``factory()`` returns a node or a list of nodes. A configuration error at start-up (a
     :class:`WashoutError`, e.g. a geometry that cannot work, or a parameter out of its declared
-    range or of the wrong type) is printed without a traceback and gives exit code 2.
+    range or of the wrong type) is printed without a traceback and gives exit code 2. ``-h`` or
+    ``--help`` prints the docstring of the factory's module and exits 0.
     """
+    if print_help_if_asked(args, sys.modules[factory.__module__].__doc__):
+        return 0
     rclpy.init(args=args)
     nodes = []
     try:

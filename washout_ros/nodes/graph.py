@@ -31,7 +31,7 @@ from rclpy.parameter import Parameter
 
 from washout_ros.core.config import default_config_path
 from washout_ros.core.errors import WashoutError
-from washout_ros.nodes.common import make_executor, spin_until_shutdown
+from washout_ros.nodes.common import make_executor, print_help_if_asked, spin_until_shutdown
 from washout_ros.nodes.inverse_kinematics import InverseKinematicsNode
 from washout_ros.nodes.sensation_evaluator import SensationEvaluatorNode
 from washout_ros.nodes.vehicle_model import VehicleModelNode
@@ -84,6 +84,8 @@ def summary(nodes):
 
 
 def main(args=None):
+    if print_help_if_asked(args, __doc__):
+        return 0
     rclpy.init(args=with_default_params(sys.argv if args is None else args))
     nodes = []
     code = 0
