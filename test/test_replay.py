@@ -29,7 +29,7 @@ from washout_ros import conversions as cv
 from washout_ros.bag import read_messages
 from washout_ros.core import config as cfg
 from washout_ros.core.platform import LEG_NAMES
-from washout_ros.make_bags import write_scenario_bag
+from washout_ros.make_bags import write_imu_bag, write_scenario_bag
 from washout_ros.nodes.common import make_executor
 from washout_ros.nodes.processes import (
     DOWNSTREAM,
@@ -191,6 +191,30 @@ def test_washout_position_option_and_layered_params_files(bag, tmp_path):
     assert np.max(np.abs(by_file[:, legs] - common[:, legs])) > 1e-3
     doc = json.loads((tmp_path / 'a' / 'metrics.json').read_text())
     assert doc['washout_position_m'] == [0.5, 0.0, 0.2]
+
+
+def test_stamp_gaps_are_reported_where_live_and_replay_part(tmp_path, capsys):
+    # 2 s at 100 Hz, then nothing for 0.6 s (a publisher that went away), then 1 s more
+    stamps = np.concatenate([np.arange(201), 260 + np.arange(100)]).astype(np.int64) * 10_000_000
+    f = np.zeros((stamps.size, 3))
+    f[:, 2] = 9.80665
+    f[:, 0] = 0.5
+    path = str(tmp_path / 'gap')
+    write_imu_bag(path, stamps + 1_700_000_000_000_000_000, f, np.zeros((stamps.size, 3)))
+    assert main([path, '--out', str(tmp_path / 'out')]) == 0
+    err = capsys.readouterr().err
+    assert 'warning: 1 stamp gap(s) longer than 0.25 s' in err and 'first at 2.000 s' in err
+    gaps = json.loads((tmp_path / 'out' / 'metrics.json').read_text())['stamp_gaps']
+    assert gaps == {'threshold_s': 0.25, 'count': 1, 'largest_s': pytest.approx(0.6),
+                    'first_starts_s': [pytest.approx(2.0)]}
+    # the threshold is the washout_filter's parameter of the parameter files
+    loose = tmp_path / 'loose.yaml'
+    loose.write_text('washout_filter:\n  ros__parameters:\n    max_gap_s: 1.0\n')
+    assert main([path, '--out', str(tmp_path / 'out2'), '--params-file',
+                 cfg.default_config_path(), '--params-file', str(loose)]) == 0
+    assert 'warning' not in capsys.readouterr().err
+    doc = json.loads((tmp_path / 'out2' / 'metrics.json').read_text())
+    assert doc['stamp_gaps']['count'] == 0 and doc['stamp_gaps']['threshold_s'] == 1.0
 
 
 def _unknown_type_bag(path):

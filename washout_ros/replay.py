@@ -10,6 +10,13 @@ nodes run the same core objects one sample at a time, so the actuator lengths he
 
 Every interval comes from ``header.stamp``, as in the live nodes; the log times are not used.
 
+Stamp gaps: where two samples are more than ``max_gap_s`` apart (the ``washout_filter``
+parameter of the parameter files, default 0.25 s), the live ``washout_filter`` resets its
+filters and ``inverse_kinematics`` fades the platform to neutral and back. The replay runs
+straight through (the filters integrate across the gap exactly), so after a gap its results
+differ from the live graph's. It reports the gaps in ``metrics.json`` (``stamp_gaps``) and
+warns on stderr.
+
 Outputs (each written to a temporary file in ``DIR`` and moved into place with ``os.replace``,
 so a reader never sees half a file and an interrupt leaves the previous file):
 
@@ -30,7 +37,8 @@ so a reader never sees half a file and an interrupt leaves the previous file):
     eq. 6, and correlation; :class:`~washout_ros.core.fidelity.Fidelity`); ``actuator_usage``
     (mean and peak of ``sum_i |l_i - l_i,neutral|``, m, the paper's Fig. 8 measure);
     ``limit_cuts`` (samples and fraction where the limits scaled translation, rotation or the
-    rate); the bag, topic, samples and duration.
+    rate); ``stamp_gaps`` (the threshold, how many, the largest and when the first ten start,
+    s from the first sample); the bag, topic, samples and duration.
 
 ``fig5_perception.png``, ``fig7_pose.png``, ``fig8_actuators.png`` (``--plots``)
     In the spirit of the paper's Figs. 5, 7 and 8: perceived specific force and angular
@@ -58,6 +66,7 @@ from washout_ros.core import config as cfg
 from washout_ros.core.chain import config_from_parameters, simulate
 from washout_ros.core.errors import WashoutError
 from washout_ros.core.platform import LEG_NAMES
+from washout_ros.core.safety import DEFAULT_MAX_GAP_S
 
 __all__ = ['ReplayResult', 'load_merged_config', 'load_merged_parameters', 'replay',
            'timeseries_columns', 'timeseries_array', 'metrics', 'write_outputs', 'write_plots',
@@ -82,12 +91,22 @@ class ReplayResult:
     topic : str
     """
 
-    def __init__(self, stamp_ns, simulation, config, bag, topic):
+    def __init__(self, stamp_ns, simulation, config, bag, topic, max_gap_s=DEFAULT_MAX_GAP_S):
         self.stamp_ns = stamp_ns
         self.simulation = simulation
         self.config = config
         self.bag = str(bag)
         self.topic = topic
+        self.max_gap_s = float(max_gap_s)
+
+    def stamp_gaps(self):
+        """Intervals longer than ``max_gap_s``: dict of threshold, count, largest, starts."""
+        dt = np.diff(np.asarray(self.stamp_ns, dtype=np.int64))
+        big = np.flatnonzero(dt > int(round(self.max_gap_s * 1e9)))
+        t0 = int(self.stamp_ns[0])
+        return {'threshold_s': self.max_gap_s, 'count': int(big.size),
+                'largest_s': float(dt.max() * 1e-9) if dt.size else 0.0,
+                'first_starts_s': [float((int(self.stamp_ns[i]) - t0) * 1e-9) for i in big[:10]]}
 
 
 def load_merged_parameters(params_files=()):
@@ -109,7 +128,7 @@ def load_merged_config(params_files=()):
     return config_from_parameters(load_merged_parameters(params_files))
 
 
-def replay(bag, config, washout_position=None, topic=DEFAULT_TOPIC):
+def replay(bag, config, washout_position=None, topic=DEFAULT_TOPIC, max_gap_s=DEFAULT_MAX_GAP_S):
     """Run the whole chain over the Imu topic of a bag.
 
     Parameters
@@ -121,6 +140,8 @@ def replay(bag, config, washout_position=None, topic=DEFAULT_TOPIC):
         m from the CG, vehicle frame; default the configured one.
     topic : str
         ``sensor_msgs/Imu`` topic of the vehicle motion at the CG.
+    max_gap_s : float
+        Intervals longer than this are reported as gaps (module docstring), s.
 
     Returns
     -------
@@ -139,7 +160,7 @@ def replay(bag, config, washout_position=None, topic=DEFAULT_TOPIC):
                        'needs at least 2')
     sim = simulate(config, series.stamp_ns, series.specific_force, series.angular_velocity,
                    washout_position)
-    return ReplayResult(series.stamp_ns, sim, config, bag, topic)
+    return ReplayResult(series.stamp_ns, sim, config, bag, topic, max_gap_s)
 
 
 def timeseries_columns(occupant_names):
@@ -188,6 +209,7 @@ def metrics(result):
             'min_translation_scale': float(np.min(cuts[:, 0])),
             'min_rotation_scale': float(np.min(cuts[:, 1])),
         },
+        'stamp_gaps': result.stamp_gaps(),
     }
 
 
@@ -427,8 +449,10 @@ def main(argv=None):
     """Console script; returns the exit code (0, 1 for an error, 2 for bad options)."""
     args = _parser().parse_args(argv)
     try:
-        config = load_merged_config(args.params_file)
-        result = replay(args.bag, config, args.washout_position, args.topic)
+        params = load_merged_parameters(args.params_file)
+        max_gap_s = float(params.get('max_gap_s', DEFAULT_MAX_GAP_S))
+        result = replay(args.bag, config_from_parameters(params), args.washout_position,
+                        args.topic, max_gap_s)
         doc = write_outputs(result, args.out)
         if args.plots:
             write_plots(result, args.out)
@@ -442,6 +466,13 @@ def main(argv=None):
     except KeyboardInterrupt:
         print('washout_replay: interrupted', file=sys.stderr)
         return 130
+    gaps = doc['stamp_gaps']
+    if gaps['count']:
+        print(f'washout_replay: warning: {gaps["count"]} stamp gap(s) longer than '
+              f'{gaps["threshold_s"]:g} s (largest {gaps["largest_s"]:.3g} s, first at '
+              f'{gaps["first_starts_s"][0]:.3f} s). The live washout_filter resets its filters '
+              'there and inverse_kinematics fades the platform to neutral; this replay does '
+              'not, so after a gap it differs from the live graph.', file=sys.stderr)
     fidelity = ', '.join(f'{n}: MSE f {f["mse_specific_force"]:.4g} (m/s^2)^2, '
                          f'corr f {f["correlation_specific_force"]:.3f}'
                          for n, f in doc['fidelity'].items())

@@ -40,7 +40,12 @@ import numpy as np
 from washout_ros.core.errors import ConfigError
 
 __all__ = ['raised_cosine', 'NeutralFade', 'FaultMonitor', 'OK', 'DROP', 'FAULT',
-           'FAULT_REASONS']
+           'FAULT_REASONS', 'DEFAULT_MAX_GAP_S']
+
+#: Default stamp jump (forward or back) that resets the washout filter and faults the actuator
+#: side, s: 25 samples at 100 Hz, far beyond any scheduling jitter, and short enough that a
+#: lost publisher is noticed before the platform has integrated a stale command for long.
+DEFAULT_MAX_GAP_S = 0.25
 
 #: :meth:`FaultMonitor.sample` verdicts.
 OK, DROP, FAULT = 'ok', 'drop', 'fault'

@@ -71,7 +71,14 @@ from washout_ros import conversions as cv
 from washout_ros.core import config as cfg
 from washout_ros.core.errors import WashoutError
 from washout_ros.core.platform import forward_kinematics, LEG_NAMES, PoseLimiter
-from washout_ros.core.safety import DROP, FAULT, FaultMonitor, NeutralFade, raised_cosine
+from washout_ros.core.safety import (
+    DEFAULT_MAX_GAP_S,
+    DROP,
+    FAULT,
+    FaultMonitor,
+    NeutralFade,
+    raised_cosine,
+)
 from washout_ros.nodes import markers
 from washout_ros.nodes.common import (
     declare,
@@ -103,7 +110,8 @@ def specs():
              read_only=True),
         Spec('input_timeout_s', 0.5, 'fault when no valid platform/pose came for this long, s '
              'of node clock', 0.01, 60.0, read_only=True),
-        Spec('max_gap_s', 0.25, 'fault when a stamp jumps more than this forward or back, s',
+        Spec('max_gap_s', DEFAULT_MAX_GAP_S, 'fault when a stamp jumps more than this forward '
+             'or back, s',
              0.001, 3600.0, read_only=True),
         Spec('max_invalid_samples', 20, 'fault after this many invalid poses in a row', 1,
              100000, read_only=True),

@@ -61,6 +61,7 @@ from sensor_msgs.msg import Imu
 from washout_ros import conversions as cv
 from washout_ros.core import config as cfg
 from washout_ros.core.errors import WashoutError
+from washout_ros.core.safety import DEFAULT_MAX_GAP_S
 from washout_ros.core.washout import WashoutFilter
 from washout_ros.nodes.common import (
     declare,
@@ -93,8 +94,8 @@ def specs():
              'upper platform frame at its neutral pose', read_only=True),
         Spec('diagnostics_period_s', 1.0, 'period of the diagnostics message, s', 0.05, 60.0,
              read_only=True),
-        Spec('max_gap_s', 0.25, 'a stamp jump larger than this (forward or back) resets the '
-             'filters, s', 0.001, 3600.0, read_only=True),
+        Spec('max_gap_s', DEFAULT_MAX_GAP_S, 'a stamp jump larger than this (forward or back) '
+             'resets the filters, s', 0.001, 3600.0, read_only=True),
     ]
 
 
