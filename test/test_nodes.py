@@ -632,3 +632,49 @@ def test_help_explains_and_does_not_start_the_node(module, flag, capsys):
     assert out.startswith(f'usage: ros2 run washout_ros {module} ')
     assert mod.__doc__.strip().splitlines()[0] in out
     assert not rclpy.ok()       # nothing was initialised, so nothing ran
+
+
+def test_sensation_evaluator_waits_for_the_vehicle_sample_of_its_joint_state(ros):
+    # The two topics have no order between them: a joint state that comes before the vehicle
+    # sample of its stamp must wait for it, not take the previous one.
+    node = ros.add(SensationEvaluatorNode(context=ros.context, parameter_overrides=[
+        Parameter('block_duration_s', value=5.0)]))          # blocks run when the test says
+    neutral = [float(v) for v in PlatformGeometry.default().neutral_lengths_m]
+
+    def imu(k, fx):
+        return serialize_message(_imu(10**9 + k * 10_000_000, [fx, 0.0, 9.80665], [0.0] * 3))
+
+    def joints(k):
+        js = JointState()
+        cv.set_stamp(js.header.stamp, 10**9 + k * 10_000_000)
+        js.name = list(LEG_NAMES)
+        js.position = neutral
+        return serialize_message(js)
+
+    node._on_imu(imu(0, 0.0))
+    node._on_joints(joints(0))
+    node._on_joints(joints(1))                  # before its vehicle sample
+    assert (len(node._block), node.pending) == (1, 2)
+    node._on_imu(imu(1, 1.0))
+    assert [b[1][0] for b in node._block] == [0.0, 1.0]      # its own sample, f_x = 1
+    # measured lengths with stamps of their own (between vehicle samples): the latest before
+    node._on_joints(serialize_message(_joint_state_at(10**9 + 15_000_000, neutral)))
+    node._on_imu(imu(2, 2.0))
+    assert [b[1][0] for b in node._block] == [0.0, 1.0, 1.0]
+    # a stalled vehicle stream: a waiting joint state is paired with the latest vehicle sample
+    # once it is vehicle_buffer_s older than the newest joint state
+    node._on_joints(joints(3))
+    assert node.pending == 4
+    later = 3 + int(node._buffer_ns // 10_000_000) + 1
+    node._on_joints(joints(later))
+    assert [b[1][0] for b in node._block] == [0.0, 1.0, 1.0, 2.0] and node.pending == 5
+    node.finish()                               # the end of the stream: everything is paired
+    assert node.pending == 0 and node.samples == 5
+
+
+def _joint_state_at(stamp_ns, lengths):
+    js = JointState()
+    cv.set_stamp(js.header.stamp, stamp_ns)
+    js.name = list(LEG_NAMES)
+    js.position = list(lengths)
+    return js

@@ -129,12 +129,9 @@ def test_replay_equals_the_live_graph(bag, tmp_path):
     assert np.ptp(lengths) > 0.01
     # the evaluator works from forward kinematics of the lengths and differentiates the pose
     # twice (see test_graph_processes.py), hence a looser bound on the simulator side. The
-    # vehicle side would agree to 1e-9, but on a loaded machine the evaluator can take a joint
-    # state before the vehicle sample of the same stamp (two subscriptions, no order between
-    # them) and then pairs it with the previous vehicle sample, 10 ms older: measured up to
-    # 6.3e-4 m/s^2 here. The bound allows that race and still catches a wrong axis, head or
-    # scale.
-    for got, where, atol in ((veh, 'vehicle', 5e-3), (sim, 'simulator', 1e-5)):
+    # vehicle side is the same samples through the same model: a joint state that comes before
+    # the vehicle sample of its stamp waits for it (sensation_evaluator, *Pairing*).
+    for got, where, atol in ((veh, 'vehicle', 1e-9), (sim, 'simulator', 1e-5)):
         f = np.array([[m.linear_acceleration.x, m.linear_acceleration.y,
                        m.linear_acceleration.z] for m in got[:n]])
         w = np.array([[m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z]

@@ -108,7 +108,7 @@ def main(args=None):
         pass
     finally:
         if len(nodes) == 4:
-            nodes[3].flush()
+            nodes[3].finish()
             print(summary(nodes))
         for n in nodes:
             n.destroy_node()

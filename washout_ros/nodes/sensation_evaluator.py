@@ -8,12 +8,17 @@ the node works the same on a real platform's measured lengths as on the commande
 Pairing: each joint state is paired with the vehicle sample of the same stamp (the chain
 copies stamps from ``vehicle/imu`` through ``platform/pose`` to ``platform/joint_states``);
 when there is none (measured lengths with stamps of their own) with the latest vehicle sample
-before it. The pairs go through :class:`washout_ros.core.perception.Perception`, the object the
-offline tools run, in blocks: every ``block_duration_s`` the samples collected so far are run
-at once. The result is the same as sample by sample (the core's blocks continue their state),
-and a block costs a fraction of the per-call overhead of ``Perception.step`` (about 0.3-0.6 ms
-per call on this machine, too much at 1 kHz), at the price of ``block_duration_s`` of latency on
-the sensation topics, which are for monitoring, not for control.
+before it. The two topics arrive on separate subscriptions with no order between them, and under
+load a joint state can come before the vehicle sample of its own stamp; so a joint state newer
+than every vehicle sample received waits until a vehicle sample at or after its stamp arrives
+(or, if the vehicle stream has stalled, until it is ``vehicle_buffer_s`` older than the newest
+joint state), and is paired then. The pairs go through
+:class:`washout_ros.core.perception.Perception`, the object the offline tools run, in blocks:
+every ``block_duration_s`` the samples collected so far are run at once. The result is the same
+as sample by sample (the core's blocks continue their state), and a block costs a fraction of
+the per-call overhead of ``Perception.step`` (about 0.3-0.6 ms per call on this machine, too
+much at 1 kHz), at the price of ``block_duration_s`` of latency on the sensation topics, which
+are for monitoring, not for control.
 
 Outputs, per occupant ``<o>`` (``occupants.names``): ``sensation/<o>/vehicle`` and
 ``sensation/<o>/simulator`` (``sensor_msgs/Imu`` in frame ``<o>_head``: perceived specific
@@ -120,6 +125,7 @@ class SensationEvaluatorNode(Node):
         self._vehicle = deque()        # (stamp_ns, f, w), stamps increasing
         self._held = None              # latest vehicle sample before the front of _vehicle
         self._block = []               # (stamp_ns, f, w, pose)
+        self._waiting = deque()        # (stamp_ns, lengths): joint states awaiting their Imu
         self._last_imu_ns = None
         self._last_joint_ns = None
         self._pose = np.zeros(6)
@@ -171,10 +177,13 @@ class SensationEvaluatorNode(Node):
             if last - stamp_ns <= self._buffer_ns:
                 self._drops.drop('imu_stamp_not_increasing')
                 return
+            # a new time base: what waits belongs to the old one
+            self._pair_waiting(everything=True)
             self._vehicle.clear()
             self._held = None
         self._last_imu_ns = stamp_ns
         self._vehicle.append((stamp_ns, f, w))
+        self._pair_waiting()
         while self._vehicle and stamp_ns - self._vehicle[0][0] > self._buffer_ns:
             self._held = self._vehicle.popleft()
 
@@ -197,22 +206,41 @@ class SensationEvaluatorNode(Node):
             if last - stamp_ns <= self._buffer_ns:
                 self._drops.drop('joints_stamp_not_increasing')
                 return
+            self._pair_waiting(everything=True)
             self.flush()
             self.perception.reset()
             self.restarts += 1
-        vehicle = self._vehicle_at(stamp_ns)
-        if vehicle is None:
-            self._drops.drop('no_vehicle_sample', 'no vehicle/imu sample at or before '
-                             f'{stamp_ns} ns')
-            return
-        try:
-            pose = forward_kinematics(self.geometry, lengths, self._pose)
-        except WashoutError as exc:
-            self._drops.drop('forward_kinematics_failed', str(exc))
-            return
-        self._pose = pose
         self._last_joint_ns = stamp_ns
-        self._block.append((stamp_ns, vehicle[1], vehicle[2], pose))
+        self._waiting.append((stamp_ns, lengths))
+        self._pair_waiting()
+
+    def _pair_waiting(self, everything=False):
+        """Pair the waiting joint states whose vehicle sample can no longer come (module doc,
+        *Pairing*), in stamp order; ``everything``: all of them, as they stand."""
+        while self._waiting:
+            stamp_ns, lengths = self._waiting[0]
+            if not everything and (self._last_imu_ns is None or self._last_imu_ns < stamp_ns) \
+                    and self._last_joint_ns - stamp_ns <= self._buffer_ns:
+                return
+            self._waiting.popleft()
+            vehicle = self._vehicle_at(stamp_ns)
+            if vehicle is None:
+                self._drops.drop('no_vehicle_sample', 'no vehicle/imu sample at or before '
+                                 f'{stamp_ns} ns')
+                continue
+            try:
+                pose = forward_kinematics(self.geometry, lengths, self._pose)
+            except WashoutError as exc:
+                self._drops.drop('forward_kinematics_failed', str(exc))
+                continue
+            self._pose = pose
+            self._block.append((stamp_ns, vehicle[1], vehicle[2], pose))
+
+    def finish(self):
+        """Pair every waiting joint state as it stands and run everything collected (the end
+        of a stream)."""
+        self._pair_waiting(everything=True)
+        self.flush()
 
     # -- perception, in blocks ---------------------------------------------------------------
 
@@ -245,8 +273,9 @@ class SensationEvaluatorNode(Node):
 
     @property
     def pending(self):
-        """Samples collected and not yet run through the perception model."""
-        return len(self._block)
+        """Samples collected and not yet run through the perception model (waiting for their
+        vehicle sample or in the block)."""
+        return len(self._block) + len(self._waiting)
 
     def fidelity(self):
         """``{occupant: Fidelity}`` of everything evaluated so far."""
