@@ -380,7 +380,7 @@ def _particles(X, centre, lin, dt_s, gravity, tilt_max, tilt_rate_max, joints, l
     arm = np.empty((6, 3))
     vec = np.empty((6, 3))
     lengths = np.empty(6)
-    work = np.empty((5, 6))
+    work = np.empty((7, 6))
     row = np.empty(22)
     # per sample, particles last: head-motion inputs and outputs, rotations, roll/pitch trig
     m_h = 3 * n_heads + 3

@@ -381,7 +381,7 @@ def limit_run(joints, limits, poses, dt_s, state):
     arm = np.empty((6, 3))
     vec = np.empty((6, 3))
     lengths = np.empty(6)
-    work = np.empty((5, 6))
+    work = np.empty((7, 6))
     pose = np.empty(6)
     row = np.empty(22)
     for k in range(n):
@@ -453,10 +453,10 @@ def limit_cut(joints, limits, pose, dt, state, r, arm, vec, lengths, work, out):
     angles alone are out of reach, scale them too at zero translation; then (c) the largest step
     from the previous limited pose that keeps the rates. ``out`` (22,) receives the row of
     :func:`limit_run`; ``state`` (12,) is updated. Work arrays ``r`` (3, 3), ``arm``, ``vec``
-    (6, 3), ``work`` (5, 6).
+    (6, 3), ``work`` (7, 6).
     """
     h0, lmin, lmax, rmax = limits[0], limits[1], limits[2], limits[3]
-    target, lt, cand, trial, lc = work[0], work[1], work[2], work[3], work[4]
+    target, lt, base, step, lc = work[0], work[1], work[3], work[4], work[5]
     prev = state[0:6]
     lprev = state[6:12]
     for j in range(6):
@@ -467,70 +467,36 @@ def limit_cut(joints, limits, pose, dt, state, r, arm, vec, lengths, work, out):
     if not _within(lt, lmin, lmax):
         # (b) translation toward neutral first, angles kept (tilt coordination survives).
         for j in range(3):
-            cand[j] = 0.0
-            cand[3 + j] = pose[3 + j]
-        _legs(joints, h0, cand, r, arm, vec, lc)
+            base[j], step[j] = 0.0, pose[j]
+            base[3 + j], step[3 + j] = pose[3 + j], 0.0
+        _legs(joints, h0, base, r, arm, vec, lc)
         if _within(lc, lmin, lmax):
             for j in range(6):
-                target[j] = cand[j]
+                target[j] = base[j]
                 lt[j] = lc[j]
             # the angles are fixed here: r holds their rotation for every candidate
-            lo, hi = 0.0, 1.0
-            for _ in range(_BISECTION_STEPS):
-                mid = 0.5 * (lo + hi)
-                for j in range(3):
-                    cand[j] = mid * pose[j]
-                _legs_rotated(joints, h0, cand, r, arm, vec, lc)
-                if _within(lc, lmin, lmax):
-                    lo = mid
-                    for j in range(6):
-                        target[j] = cand[j]
-                        lt[j] = lc[j]
-                else:
-                    hi = mid
-            t_scale = lo
+            t_scale = _bisect(joints, h0, lmin, lmax, rmax, base, step, True, lprev, dt,
+                              False, r, arm, vec, work)
         else:
             # Even the angles alone are out of reach: scale them too, at zero translation.
             t_scale = 0.0
+            for j in range(3):
+                base[j], step[j] = 0.0, 0.0
+                base[3 + j], step[3 + j] = 0.0, pose[3 + j]
             for j in range(6):
-                cand[j] = 0.0
                 target[j] = 0.0
             _legs(joints, h0, target, r, arm, vec, lt)
-            lo, hi = 0.0, 1.0
-            for _ in range(_BISECTION_STEPS):
-                mid = 0.5 * (lo + hi)
-                for j in range(3):
-                    cand[3 + j] = mid * pose[3 + j]
-                _legs(joints, h0, cand, r, arm, vec, lc)
-                if _within(lc, lmin, lmax):
-                    lo = mid
-                    for j in range(6):
-                        target[j] = cand[j]
-                        lt[j] = lc[j]
-                else:
-                    hi = mid
-            r_scale = lo
+            r_scale = _bisect(joints, h0, lmin, lmax, rmax, base, step, False, lprev, dt,
+                              False, r, arm, vec, work)
     # (c) rate limit: the largest step from the previous limited pose toward the target.
     fraction = 1.0
     if not _rates_ok(lt, lprev, dt, rmax):
         for j in range(6):
-            cand[j] = target[j]
+            base[j], step[j] = prev[j], target[j] - prev[j]
             target[j] = prev[j]
             lt[j] = lprev[j]
-        lo, hi = 0.0, 1.0
-        for _ in range(_BISECTION_STEPS):
-            mid = 0.5 * (lo + hi)
-            for j in range(6):
-                trial[j] = prev[j] + mid * (cand[j] - prev[j])
-            _legs(joints, h0, trial, r, arm, vec, lc)
-            if _within(lc, lmin, lmax) and _rates_ok(lc, lprev, dt, rmax):
-                lo = mid
-                for j in range(6):
-                    target[j] = trial[j]
-                    lt[j] = lc[j]
-            else:
-                hi = mid
-        fraction = lo
+        fraction = _bisect(joints, h0, lmin, lmax, rmax, base, step, False, lprev, dt, True,
+                           r, arm, vec, work)
     for j in range(6):
         out[j] = target[j]
         out[6 + j] = lt[j]
@@ -539,6 +505,36 @@ def limit_cut(joints, limits, pose, dt, state, r, arm, vec, lengths, work, out):
         prev[j] = target[j]
         lprev[j] = lt[j]
     out[18], out[19], out[20], out[21] = t_scale, r_scale, fraction, 0.0
+
+
+@numba.njit(cache=True)
+def _bisect(joints, h0, lmin, lmax, rmax, base, step, rotation_fixed, lprev, dt, rates, r, arm,
+            vec, work):
+    """The largest ``s`` in [0, 1] (to ``_BISECTION_STEPS`` halvings) with the pose
+    ``base + s step`` inside the length limits (and, with ``rates``, the rate limits from
+    ``lprev`` over ``dt``); ``s = 0`` must be. On entry ``work[0]`` and ``work[1]`` hold the
+    pose at ``s = 0`` and its lengths; on return the pose found and its lengths. ``work[2]`` and
+    ``work[5]`` are scratch. ``rotation_fixed``: the angles do not change with ``s`` and ``r``
+    holds their rotation (no trigonometry).
+    """
+    target, lt, cand, lc = work[0], work[1], work[2], work[5]
+    lo, hi = 0.0, 1.0
+    for _ in range(_BISECTION_STEPS):
+        mid = 0.5 * (lo + hi)
+        for j in range(6):
+            cand[j] = base[j] + mid * step[j]
+        if rotation_fixed:
+            _legs_rotated(joints, h0, cand, r, arm, vec, lc)
+        else:
+            _legs(joints, h0, cand, r, arm, vec, lc)
+        if _within(lc, lmin, lmax) and (not rates or _rates_ok(lc, lprev, dt, rmax)):
+            lo = mid
+            for j in range(6):
+                target[j] = cand[j]
+                lt[j] = lc[j]
+        else:
+            hi = mid
+    return lo
 
 
 # ---------------------------------------------------------------------------------------------
