@@ -587,7 +587,7 @@ def _blocks(system):
 
 
 def _block_stacks(system, cache, dt_ns, outputs=None):
-    """Zero-padded per-block matrices for :func:`_block_step` and the sample index.
+    """Zero-padded per-block matrices for :func:`_bank_step` and the sample index.
 
     ``outputs``: keep only the blocks that drive these outputs (default: all).
     """
