@@ -371,6 +371,13 @@ def _particles(X, centre, lin, dt_s, gravity, tilt_max, tilt_rate_max, joints, l
     lo = np.full((n_p, 6), np.inf)
     hi = np.full((n_p, 6), -np.inf)
     usage = np.zeros(n_p)
+    # the washout point's offset from the platform centre (motion reference point)
+    offsets = np.empty((n_p, 3))
+    shifted = np.zeros(n_p, dtype=np.bool_)
+    for q in range(n_p):
+        for i in range(3):
+            offsets[q, i] = X[q, i] - centre[i]
+            shifted[q] = shifted[q] or offsets[q, i] != 0.0
     # scratch of the scalar part
     y8 = np.empty(8)
     tilt = np.empty(2)
@@ -426,13 +433,11 @@ def _particles(X, centre, lin, dt_s, gravity, tilt_max, tilt_rate_max, joints, l
             cp, sp = math.cos(cmd[4]), math.sin(cmd[4])
             cy, sy = math.cos(cmd[5]), math.sin(cmd[5])
             _fill_rotation(cr, sr, cp, sp, cy, sy, rot)
-            o0, o1, o2 = r0 - centre[0], r1 - centre[1], r2 - centre[2]
-            shifted = o0 != 0.0 or o1 != 0.0 or o2 != 0.0
             for i in range(3):
                 cmd[i] = y8[i]
-                if shifted:
-                    cmd[i] -= (rot[i, 0] * o0 + rot[i, 1] * o1 + rot[i, 2] * o2) - (
-                        o0 if i == 0 else (o1 if i == 1 else o2))
+                if shifted[q]:
+                    cmd[i] -= (rot[i, 0] * offsets[q, 0] + rot[i, 1] * offsets[q, 1]
+                               + rot[i, 2] * offsets[q, 2]) - offsets[q, i]
             # platform.limit_run's steps, with the rotation already at hand (inputs are
             # finite and intervals positive by construction)
             for j in range(12):
