@@ -29,6 +29,7 @@ import argparse
 import os
 import sys
 import time
+from types import SimpleNamespace
 
 import numba
 import numpy as np
@@ -38,13 +39,10 @@ sys.path.insert(0, ROOT)
 
 from washout_ros.core.chain import load_config  # noqa: E402
 from washout_ros.core.config import default_config_path  # noqa: E402
-from washout_ros.core.fitness import (  # noqa: E402
-    combine,
-    load_fitness_settings,
-    WashoutFitness,
-)
+from washout_ros.core.fidelity import actuator_usage  # noqa: E402
+from washout_ros.core.fitness import load_fitness_settings, WashoutFitness  # noqa: E402
 from washout_ros.core.perception import Perception  # noqa: E402
-from washout_ros.core.platform import leg_lengths, PoseLimiter  # noqa: E402
+from washout_ros.core.platform import PoseLimiter  # noqa: E402
 from washout_ros.core.scenarios import make_scenario  # noqa: E402
 from washout_ros.core.washout import WashoutFilter  # noqa: E402
 
@@ -55,7 +53,7 @@ def per_sample_fitness(fit, x):
     """The fitness of ``x`` (3,), one sample at a time through the streaming steps."""
     config = fit.config
     geometry = config.platform
-    values = []
+    results = []
     for tr in fit.trajectories:
         washout = WashoutFilter(config.washout, x, config.platform_centre_m)
         limiter = PoseLimiter(geometry)
@@ -71,20 +69,11 @@ def per_sample_fitness(fit, x):
             perception.step(stamp, tr.f[k], tr.w[k], limited.pose)
             commanded.append(pose)
             lengths.append(limited.lengths_m)
-        cmd_lengths = leg_lengths(geometry, np.array(commanded))
-        half = 0.5 * geometry.stroke_m
-        raw = {'usage': np.atleast_1d(np.mean(np.abs(np.array(lengths)
-                                                     - geometry.neutral_lengths_m).sum(1))),
-               'margins': np.concatenate([(cmd_lengths.min(0) - geometry.min_length_m) / half,
-                                          (geometry.max_length_m - cmd_lengths.max(0)) / half])}
-        for name in fit.names:
-            fid = perception.fidelity[name].result()
-            raw[name] = {'mse_f': np.atleast_1d(fid.mse_specific_force),
-                         'mse_w': np.atleast_1d(fid.mse_angular_velocity),
-                         'corr_f': np.atleast_1d(fid.correlation_specific_force)}
-        values.append(combine(raw, tr.common, fit.settings, fit.mode, fit.names, fit.master,
-                              geometry.stroke_m)[0][0])
-    return float(np.sum(values) if fit.aggregate == 'sum' else np.max(values))
+        usage = actuator_usage(np.array(lengths), geometry.neutral_lengths_m)
+        results.append(SimpleNamespace(
+            commanded_pose=np.array(commanded), mean_actuator_usage_m=float(np.mean(usage)),
+            fidelity={n: acc.result() for n, acc in perception.fidelity.items()}))
+    return fit.fitness_of_results(results)
 
 
 def measure(config_name, mode, rate_hz, repeats, reference_particles):

@@ -937,9 +937,18 @@ class WashoutFitness:
     def reference(self, x):
         """Fitness of one position by :func:`~washout_ros.core.chain.simulate` (slow path)."""
         x = np.asarray(x, dtype=float).reshape(3)
+        return self.fitness_of_results([simulate(self.config, tr.stamps, tr.f, tr.w, x)
+                                        for tr in self.trajectories])
+
+    def fitness_of_results(self, results):
+        """Fitness from one chain result per trajectory, computed elsewhere.
+
+        Each result needs ``commanded_pose`` (N, 6), ``mean_actuator_usage_m`` and
+        ``fidelity`` (name -> :class:`~washout_ros.core.fidelity.Fidelity`), as a
+        :class:`~washout_ros.core.chain.SimulationResult` has (:func:`reference_metrics`).
+        """
         values = []
-        for tr in self.trajectories:
-            res = simulate(self.config, tr.stamps, tr.f, tr.w, x)
+        for tr, res in zip(self.trajectories, results, strict=True):
             raw = reference_metrics(res, self.names, self.config.platform)
             raw = {k: (np.atleast_1d(v) if not isinstance(v, dict) else
                        {kk: np.atleast_1d(vv) for kk, vv in v.items()})
