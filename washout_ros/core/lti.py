@@ -216,7 +216,9 @@ class DiscretizationCache:
 
 @numba.njit(cache=True)
 def foh_sample(phi, p, q, c, d, x, u_prev, u, y, propagate):
-    """One FOH sample in place: propagate ``x`` over the interval (if asked), then the output.
+    """One sample in place: propagate ``x`` over the interval (if asked), then the output.
+
+    The matrices may be FOH or trapezoidal (:func:`discretize`); the recursion is the same.
 
     ``phi, p, q`` are the 2-D matrices of this sample's interval; ``u`` (m,) the new input;
     ``y`` (p,) receives the output; ``u_prev`` becomes ``u``. Every compiled filter in the
@@ -248,7 +250,7 @@ def foh_sample(phi, p, q, c, d, x, u_prev, u, y, propagate):
 
 @numba.njit(cache=True)
 def ss_run(phi, p, q, c, d, index, u, x, u_prev, primed):
-    """Compiled FOH recursion over a block of samples; the one kernel for stream and batch.
+    """Compiled recursion over a block of samples; the one kernel for stream and batch.
 
     Parameters
     ----------
