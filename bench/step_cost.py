@@ -151,14 +151,11 @@ def main(argv=None):
         filt.step(stamps[k], f_rows[k], w_rows[k])
     f1, w1 = np.array([f_rows[3]]), np.array([w_rows[3]])
     out = np.empty((1, 23))
-    (dphi, dp, dq), (wphi, wp_, wq) = filt._step_stacks
-    kernel_args = (dphi, dp, dq, filt._deriv.C, filt._deriv.D, wphi, wp_, wq, filt._lin.C,
-                   filt._lin.D, _INDEX0, filt._step_dt, f1, w1, filt._r, filt._r - filt._centre,
-                   wp.gravity_m_s2, filt._tilt_max, filt._tilt_rate_max, filt._d_x, filt._d_u,
-                   filt._w_x, filt._w_u, filt._tilt, True, out)
+    kernel_args = (*filt._step_designs, _INDEX0, filt._step_dt, f1, w1, filt._r,
+                   filt._r - filt._centre, filt._limits, filt._inertial, filt._states, True, out)
     m = 20000
     parts = {
-        'washout_kernel call (26 arguments)': lambda: washout_kernel(*kernel_args),
+        'washout_kernel call': lambda: washout_kernel(*kernel_args),
         'np.all(np.isfinite(x)) (called twice)': lambda: np.all(np.isfinite(f1)),
         'np.asarray(tuple).reshape(1, 3) (twice)': lambda: np.asarray(f_rows[3],
                                                                       dtype=float).reshape(1, 3),

@@ -29,11 +29,15 @@ WASHOUT_PARAMETER_NAMES = {
     'tilt.damping_ratio': 'tilt_damping_ratio',
     'tilt.max_angle_rad': 'tilt_max_angle_rad',
     'tilt.max_rate_rad_s': 'tilt_max_rate_rad_s',
+    'tilt.scale': 'tilt_scale',
+    'tilt.max_acceleration_rad_s2': 'tilt_max_acceleration_rad_s2',
     'rotation.scale': 'rotation_scale',
     'rotation.cutoff_rad_s': 'rotation_cutoff_rad_s',
     'rotation.damping_ratio': 'rotation_damping_ratio',
     'transfer.angular_acceleration_cutoff_hz': 'angular_acceleration_cutoff_hz',
     'gravity_m_s2': 'gravity_m_s2',
+    'gravity_mode': 'gravity_mode',
+    'pivot_mode': 'pivot_mode',
 }
 
 

@@ -61,10 +61,15 @@ from washout_ros.core.transfer import cross3, derivative_system, transfer_point
 
 __all__ = ['WashoutParameters', 'WashoutFilter', 'WashoutOutput', 'washout_system',
            'check_signals', 'block_intervals', 'step_interval', 'tilt_update', 'rotate_zyx',
-           'POSE_NAMES', 'STANDARD_GRAVITY']
+           'POSE_NAMES', 'STANDARD_GRAVITY', 'GRAVITY_MODES', 'PIVOT_MODES',
+           'translation_system', 'attitude_system']
 
 STANDARD_GRAVITY = 9.80665
 POSE_NAMES = ('x', 'y', 'z', 'roll', 'pitch', 'yaw')
+#: Choices of the mode fields of :class:`WashoutParameters`; the first is the default.
+GRAVITY_MODES = ('reid_nahon', 'paper')
+PIVOT_MODES = ('washout_point', 'paper')
+_MODES = {'gravity_mode': GRAVITY_MODES, 'pivot_mode': PIVOT_MODES}
 
 
 def _vec(n, *values):
@@ -92,11 +97,18 @@ class WashoutParameters:
     tilt_damping_ratio : (2,)
     tilt_max_angle_rad : (2,) tilt-coordination angle limit (pitch, roll), rad
     tilt_max_rate_rad_s : (2,) tilt-coordination rate limit (pitch, roll), rad/s
+    tilt_scale : (2,) gain of the tilt channel on the low-passed specific force x, y
+        (dimensionless), independent of ``translation_scale``
+    tilt_max_acceleration_rad_s2 : (2,) tilt-coordination angular-acceleration limit (pitch,
+        roll), rad/s^2; the tilt brakes in time to stop at its target (module doc)
     rotation_scale : (3,) gain on angular velocity (roll, pitch, yaw rates)
     rotation_cutoff_rad_s : (3,)
     rotation_damping_ratio : (3,)
     angular_acceleration_cutoff_hz : corner of the angular-acceleration estimate, Hz
     gravity_m_s2 : local gravity, m/s^2
+    gravity_mode : ``'reid_nahon'`` (default) or ``'paper'`` (module doc, *Gravity*)
+    pivot_mode : ``'washout_point'`` (default: the cabin moves about the washout position) or
+        ``'paper'`` (the literal step 5: the platform rotates about its own centre)
     """
 
     translation_scale: np.ndarray = _vec(3, 0.6, 0.6, 0.6)
@@ -107,17 +119,26 @@ class WashoutParameters:
     tilt_damping_ratio: np.ndarray = _vec(2, 1.0, 1.0)
     tilt_max_angle_rad: np.ndarray = _vec(2, 0.2618, 0.2618)
     tilt_max_rate_rad_s: np.ndarray = _vec(2, 0.05236, 0.05236)
+    tilt_scale: np.ndarray = _vec(2, 0.6, 0.6)
+    tilt_max_acceleration_rad_s2: np.ndarray = _vec(2, 0.1745, 0.1745)
     rotation_scale: np.ndarray = _vec(3, 0.6, 0.6, 0.6)
     rotation_cutoff_rad_s: np.ndarray = _vec(3, 1.0, 1.0, 1.0)
     rotation_damping_ratio: np.ndarray = _vec(3, 1.0, 1.0, 1.0)
     angular_acceleration_cutoff_hz: float = 20.0
     gravity_m_s2: float = STANDARD_GRAVITY
+    gravity_mode: str = 'reid_nahon'
+    pivot_mode: str = 'washout_point'
 
     _SHAPES = {'translation': 3, 'tilt': 2, 'rotation': 3}
 
     def __post_init__(self):
         for f in fields(self):
             value = getattr(self, f.name)
+            if f.name in _MODES:
+                if value not in _MODES[f.name]:
+                    raise ConfigError(f'{f.name} must be one of {", ".join(_MODES[f.name])}, '
+                                      f'got {value!r}')
+                continue
             if f.name in ('angular_acceleration_cutoff_hz', 'gravity_m_s2'):
                 try:
                     value = float(value)
@@ -185,23 +206,52 @@ def _permute_outputs(system, order):
     return ContinuousSystem(system.A, system.B, system.C[order], system.D[order], system.method)
 
 
-def washout_system(params):
-    """The linear part of the washout as one system.
+def _translation_blocks(p):
+    return [_translation_system(p.translation_scale[i], p.translation_cutoff_rad_s[i],
+                                p.translation_damping_ratio[i], p.translation_break_rad_s[i])
+            for i in range(3)]
 
-    Inputs (8): transferred specific force x, y, z-g (translation), x, y (tilt low-pass),
-    angular velocity x, y, z. Outputs (17): displacement (3), velocity (3), high-passed
-    acceleration (3), low-passed specific force x, y (2), high-pass angles (3), high-passed
-    rates (3).
+
+def _attitude_blocks(p):
+    return ([_lowpass_system(p.tilt_scale[i], p.tilt_cutoff_rad_s[i], p.tilt_damping_ratio[i])
+             for i in range(2)]
+            + [_rotation_system(p.rotation_scale[i], p.rotation_cutoff_rad_s[i],
+                                p.rotation_damping_ratio[i]) for i in range(3)])
+
+
+def translation_system(params):
+    """The translational channel (eq. 1 and the double integration) as one system.
+
+    Inputs (3): specific force minus gravity, x, y, z (body frame under ``gravity_mode
+    'paper'``, inertial frame under ``'reid_nahon'``). Outputs (9): displacement (3), velocity
+    (3), high-passed (scaled) acceleration (3).
     """
-    p = params
-    blocks = [_translation_system(p.translation_scale[i], p.translation_cutoff_rad_s[i],
-                                  p.translation_damping_ratio[i], p.translation_break_rad_s[i])
-              for i in range(3)]
-    blocks += [_lowpass_system(p.translation_scale[i], p.tilt_cutoff_rad_s[i],
-                               p.tilt_damping_ratio[i]) for i in range(2)]
-    blocks += [_rotation_system(p.rotation_scale[i], p.rotation_cutoff_rad_s[i],
-                                p.rotation_damping_ratio[i]) for i in range(3)]
-    system = ContinuousSystem.block_diag(blocks)
+    system = ContinuousSystem.block_diag(_translation_blocks(params))
+    return _permute_outputs(system, [0, 3, 6, 1, 4, 7, 2, 5, 8])
+
+
+def attitude_system(params):
+    """The tilt low-pass (eq. 2) and the rotational channel (eq. 4) as one system.
+
+    Inputs (5): transferred specific force x, y; angular velocity x, y, z. Outputs (8):
+    low-passed, tilt-scaled specific force x, y (2), high-pass angles (3), high-passed rates
+    (3). States: the two low-pass blocks first (4), then the rotation blocks.
+    """
+    system = ContinuousSystem.block_diag(_attitude_blocks(params))
+    return _permute_outputs(system, [0, 1, 2, 4, 6, 3, 5, 7])
+
+
+def washout_system(params):
+    """The linear part of the washout as one system (the channels side by side).
+
+    Inputs (8): specific force x, y, z-g into the translational channel, transferred specific
+    force x, y (tilt low-pass), angular velocity x, y, z. Outputs (17): displacement (3),
+    velocity (3), high-passed acceleration (3), low-passed specific force x, y (2), high-pass
+    angles (3), high-passed rates (3). Under ``gravity_mode 'paper'`` the translational input
+    is the transferred specific force itself, so this one linear system is the whole linear
+    part of the filter; under ``'reid_nahon'`` it is rotated by the cabin attitude first.
+    """
+    system = ContinuousSystem.block_diag(_translation_blocks(params) + _attitude_blocks(params))
     # block order is (pos, vel, acc) per axis; regroup to pos xyz, vel xyz, acc xyz, ...
     order = [0, 3, 6, 1, 4, 7, 2, 5, 8, 9, 10, 11, 13, 15, 12, 14, 16]
     return _permute_outputs(system, order)
@@ -214,10 +264,25 @@ _N_OUT = 23
 
 
 @numba.njit(cache=True, inline='always')
-def tilt_update(lp_x, lp_y, gravity, tilt_max, tilt_rate_max, h, tilt):
-    """Tilt coordination for one sample: the tilt whose gravity component equals the low-passed
-    specific force ``(lp_x, lp_y)``, clipped, rate-limited over ``h`` s; updates ``tilt``
-    ([roll, pitch], rad) in place and returns the (roll, pitch) steps."""
+def _braked_rate(error, rate, rate_max, acc_max, h):
+    # The rate toward the target: no faster than rate_max, than the rate it can still brake
+    # from within the error at acc_max (sqrt(2 a |e|)) or than reaches the target in one step;
+    # within acc_max * h of the previous rate, so the angular acceleration never exceeds acc_max.
+    mag = min(rate_max, math.sqrt(2.0 * acc_max * abs(error)), abs(error) / h)
+    wanted = mag if error >= 0.0 else -mag
+    return min(max(wanted, rate - acc_max * h), rate + acc_max * h)
+
+
+@numba.njit(cache=True, inline='always')
+def tilt_update(lp_x, lp_y, gravity, tilt_max, tilt_rate_max, tilt_acc_max, h, tilt, tilt_rate):
+    """Tilt coordination for one sample, updating ``tilt`` and ``tilt_rate`` in place.
+
+    The target is the tilt whose gravity component equals the low-passed specific force
+    ``(lp_x, lp_y)``, clipped to ``tilt_max`` (pitch, roll); the tilt ([roll, pitch], rad) moves
+    toward it over ``h`` s with its rate ``tilt_rate`` ([roll, pitch], rad/s) at most
+    ``tilt_rate_max`` and its rate change at most ``tilt_acc_max * h`` (both per axis, in
+    (pitch, roll) order like every ``tilt.*`` parameter). ``h`` 0: no motion (first sample).
+    """
     sp = min(max(lp_x / gravity, -1.0), 1.0)
     pitch_target = -np.arcsin(sp)
     cp = np.cos(pitch_target)
@@ -225,11 +290,16 @@ def tilt_update(lp_x, lp_y, gravity, tilt_max, tilt_rate_max, h, tilt):
     roll_target = np.arcsin(sr)
     roll_target = min(max(roll_target, -tilt_max[1]), tilt_max[1])
     pitch_target = min(max(pitch_target, -tilt_max[0]), tilt_max[0])
-    step_r = min(max(roll_target - tilt[0], -tilt_rate_max[1] * h), tilt_rate_max[1] * h)
-    step_p = min(max(pitch_target - tilt[1], -tilt_rate_max[0] * h), tilt_rate_max[0] * h)
-    tilt[0] += step_r
-    tilt[1] += step_p
-    return step_r, step_p
+    if h <= 0.0:
+        tilt_rate[0] = 0.0
+        tilt_rate[1] = 0.0
+        return
+    tilt_rate[0] = _braked_rate(roll_target - tilt[0], tilt_rate[0], tilt_rate_max[1],
+                                tilt_acc_max[1], h)
+    tilt_rate[1] = _braked_rate(pitch_target - tilt[1], tilt_rate[1], tilt_rate_max[0],
+                                tilt_acc_max[0], h)
+    tilt[0] += tilt_rate[0] * h
+    tilt[1] += tilt_rate[1] * h
 
 
 @numba.njit(cache=True, inline='always')
@@ -244,52 +314,67 @@ def rotate_zyx(roll, pitch, yaw, v):
 
 
 @numba.njit(cache=True)
-def washout_kernel(d_phi, d_p, d_q, d_c, d_d, w_phi, w_p, w_q, w_c, w_d, index, dt_s,
-                   specific_force, angular_velocity, r, offset, gravity, tilt_max,
-                   tilt_rate_max, d_x, d_u, w_x, w_u, tilt, primed, out):
+def washout_kernel(deriv, att, trans, index, dt_s, specific_force, angular_velocity, r, offset,
+                   limits, inertial, states, primed, out):
     """The whole washout for a block of samples (state updated in place); see module doc.
 
-    ``out`` (N, 23) receives pose (6), pose rate (6), high-passed acceleration (3), specific
-    force at the washout position (3), angular acceleration (3), tilt [roll, pitch] (2).
+    ``deriv``, ``att``, ``trans``: the discrete derivative, attitude and translation systems
+    as ``(Phi, P, Q, C, D)`` stacks (``index`` picks the interval per sample). ``limits``:
+    gravity, then tilt max angle (2), rate (2), acceleration (2), all (pitch, roll).
+    ``inertial``: the translational channel takes the specific force in the cabin's inertial
+    frame (``gravity_mode 'reid_nahon'``). ``states``: derivative x and u, attitude x and u,
+    translation x and u, tilt [roll, pitch] and its rate. ``out`` (N, 23) receives pose (6),
+    pose rate (6), high-passed acceleration (3), specific force at the washout position (3),
+    angular acceleration (3), tilt [roll, pitch] (2).
     """
     n = specific_force.shape[0]
+    d_x, d_u, a_x, a_u, t_x, t_u, tilt, tilt_rate = states
+    gravity = limits[0]
+    tilt_max, tilt_rate_max, tilt_acc_max = limits[1:3], limits[3:5], limits[5:7]
     dw = np.empty(3)
     fw = np.empty(3)
-    u = np.empty(8)
-    y = np.empty(17)
+    ua = np.empty(5)
+    ya = np.empty(8)
+    ut = np.empty(3)
+    yt = np.empty(9)
     for k in range(n):
         propagate = primed or k > 0
         j = index[k]
-        foh_sample(d_phi[j], d_p[j], d_q[j], d_c, d_d, d_x, d_u, angular_velocity[k], dw,
-                   propagate)
+        foh_sample(deriv[0][j], deriv[1][j], deriv[2][j], deriv[3], deriv[4], d_x, d_u,
+                   angular_velocity[k], dw, propagate)
         transfer_point(specific_force[k], angular_velocity[k], dw, r, fw)
-        u[0] = fw[0]
-        u[1] = fw[1]
-        u[2] = fw[2] - gravity
-        u[3] = fw[0]
-        u[4] = fw[1]
-        u[5] = angular_velocity[k, 0]
-        u[6] = angular_velocity[k, 1]
-        u[7] = angular_velocity[k, 2]
-        foh_sample(w_phi[j], w_p[j], w_q[j], w_c, w_d, w_x, w_u, u, y, propagate)
+        ua[0] = fw[0]
+        ua[1] = fw[1]
+        ua[2] = angular_velocity[k, 0]
+        ua[3] = angular_velocity[k, 1]
+        ua[4] = angular_velocity[k, 2]
+        foh_sample(att[0][j], att[1][j], att[2][j], att[3], att[4], a_x, a_u, ua, ya, propagate)
         # tilt whose gravity component equals the low-passed specific force (module doc)
         h = dt_s[k] if propagate else 0.0
-        step_r, step_p = tilt_update(y[9], y[10], gravity, tilt_max, tilt_rate_max, h, tilt)
-        rate_r = step_r / h if h > 0.0 else 0.0
-        rate_p = step_p / h if h > 0.0 else 0.0
+        tilt_update(ya[0], ya[1], gravity, tilt_max, tilt_rate_max, tilt_acc_max, h, tilt,
+                    tilt_rate)
         o = out[k]
+        o[3] = ya[2] + tilt[0]
+        o[4] = ya[3] + tilt[1]
+        o[5] = ya[4]
+        o[9] = ya[5] + tilt_rate[0]
+        o[10] = ya[6] + tilt_rate[1]
+        o[11] = ya[7]
+        if inertial:
+            # Reid & Nahon: the specific force in the cabin's attitude, less gravity, so the
+            # gravity component the cabin's own tilt renders is not cued again as translation
+            ut[0], ut[1], ut[2] = rotate_zyx(o[3], o[4], o[5], fw)
+        else:
+            ut[0], ut[1], ut[2] = fw[0], fw[1], fw[2]
+        ut[2] -= gravity
+        foh_sample(trans[0][j], trans[1][j], trans[2][j], trans[3], trans[4], t_x, t_u, ut, yt,
+                   propagate)
         for i in range(3):
-            o[i] = y[i]              # displacement
-            o[6 + i] = y[3 + i]      # velocity
-            o[12 + i] = y[6 + i]     # high-passed acceleration
+            o[i] = yt[i]              # displacement
+            o[6 + i] = yt[3 + i]      # velocity
+            o[12 + i] = yt[6 + i]     # high-passed acceleration
             o[15 + i] = fw[i]
             o[18 + i] = dw[i]
-        o[3] = y[11] + tilt[0]
-        o[4] = y[12] + tilt[1]
-        o[5] = y[13]
-        o[9] = y[14] + rate_r
-        o[10] = y[15] + rate_p
-        o[11] = y[16]
         o[21] = tilt[0]
         o[22] = tilt[1]
         # The filter moves the washout point W, ``offset`` from the platform centre C in the
@@ -473,11 +558,13 @@ class WashoutFilter:
     def _build(self):
         p = self.params
         self._deriv = derivative_system(p.angular_acceleration_cutoff_hz)
-        self._lin = washout_system(p)
-        self._deriv_cache = DiscretizationCache(self._deriv)
-        self._lin_cache = DiscretizationCache(self._lin)
-        self._tilt_max = np.array(p.tilt_max_angle_rad, dtype=float)
-        self._tilt_rate_max = np.array(p.tilt_max_rate_rad_s, dtype=float)
+        self._att = attitude_system(p)
+        self._trans = translation_system(p)
+        self._caches = tuple(DiscretizationCache(s) for s in (self._deriv, self._att,
+                                                               self._trans))
+        self._limits = np.concatenate([[p.gravity_m_s2], p.tilt_max_angle_rad,
+                                       p.tilt_max_rate_rad_s, p.tilt_max_acceleration_rad_s2])
+        self._inertial = p.gravity_mode == 'reid_nahon'
         self._last_dt_ns = None
 
     def set_params(self, params):
@@ -488,11 +575,8 @@ class WashoutFilter:
 
     def reset(self):
         """Forget the past: the next sample starts the filters (platform at neutral)."""
-        self._d_x = np.zeros(self._deriv.n_states)
-        self._d_u = np.zeros(self._deriv.n_inputs)
-        self._w_x = np.zeros(self._lin.n_states)
-        self._w_u = np.zeros(self._lin.n_inputs)
-        self._tilt = np.zeros(2)
+        self._states = tuple(np.zeros(n) for s in (self._deriv, self._att, self._trans)
+                             for n in (s.n_states, s.n_inputs)) + (np.zeros(2), np.zeros(2))
         self._f_row = np.zeros((1, 3))
         self._w_row = np.zeros((1, 3))
         self._primed = False
@@ -504,27 +588,27 @@ class WashoutFilter:
 
     def _initialise(self, f0, w0):
         # High-pass and derivative states at the steady state of the first sample; the tilt
-        # low-pass at rest (module doc, *Initial state*).
-        self._d_x = self._deriv.steady_state(w0)
+        # low-pass at rest (module doc, *Initial state*). The cabin starts level, so the
+        # translational input is the same under either gravity mode.
+        d_x, _, a_x, _, t_x, _, tilt, tilt_rate = self._states
+        d_x[:] = self._deriv.steady_state(w0)
         fw = np.empty(3)
         transfer_point(f0, w0, np.zeros(3), self._r, fw)
-        u = np.concatenate([fw[:2], [fw[2] - self.params.gravity_m_s2], fw[:2], w0])
-        x = self._lin.steady_state(u)
-        x[9:13] = 0.0   # tilt low-pass states (blocks: 3 x 3 translation, then 2 x 2 tilt)
-        self._w_x = x
+        a_x[:] = self._att.steady_state(np.concatenate([fw[:2], w0]))
+        a_x[:4] = 0.0   # the two tilt low-pass blocks come first
+        t_x[:] = self._trans.steady_state(fw - [0.0, 0.0, self.params.gravity_m_s2])
+        tilt[:] = 0.0
+        tilt_rate[:] = 0.0
 
-    def _stacks(self, dt_ns):
-        d = self._deriv_cache.stacks(dt_ns)
-        w = self._lin_cache.stacks(dt_ns)
-        return d[:3], w[:3], d[3]
+    def _designs(self, stacks):
+        return tuple(stack + (s.C, s.D) for stack, s in
+                     zip(stacks, (self._deriv, self._att, self._trans)))
 
-    def _kernel(self, stacks, index, dt_s, f, w, out):
-        (dphi, dp, dq), (wphi, wp, wq) = stacks
-        washout_kernel(dphi, dp, dq, self._deriv.C, self._deriv.D, wphi, wp, wq, self._lin.C,
-                       self._lin.D, index, dt_s, f, w, self._r, self._r - self._centre,
-                       self.params.gravity_m_s2,
-                       self._tilt_max, self._tilt_rate_max, self._d_x, self._d_u, self._w_x,
-                       self._w_u, self._tilt, self._primed, out)
+    def _kernel(self, designs, index, dt_s, f, w, out):
+        offset = self._r - self._centre if self.params.pivot_mode == 'washout_point' else \
+            np.zeros(3)
+        washout_kernel(*designs, index, dt_s, f, w, self._r, offset, self._limits,
+                       self._inertial, self._states, self._primed, out)
 
     def run(self, t, specific_force, angular_velocity):
         """Filter a block of samples, continuing from the current state.
@@ -548,9 +632,10 @@ class WashoutFilter:
         dt_ns = block_intervals(stamps, self._last_stamp_ns if self._primed else None)
         if not self._primed:
             self._initialise(f[0], w[0])
-        *stacks, index = self._stacks(dt_ns)
+        stacks = [c.stacks(dt_ns) for c in self._caches]
+        index = stacks[0][3]
         out = np.empty((stamps.size, _N_OUT))
-        self._kernel(stacks, index, dt_ns * 1e-9, f, w, out)
+        self._kernel(self._designs([st[:3] for st in stacks]), index, dt_ns * 1e-9, f, w, out)
         self._primed = True
         self._last_stamp_ns = int(stamps[-1])
         return WashoutOutput.from_block(out)
@@ -590,14 +675,13 @@ class WashoutFilter:
         if not self._primed:
             self._initialise(f[0], w[0])
         if dt_ns != self._last_dt_ns:
-            d = self._deriv_cache.get(dt_ns)
-            s = self._lin_cache.get(dt_ns)
-            self._step_stacks = ((d.Phi[None], d.P[None], d.Q[None]),
-                                 (s.Phi[None], s.P[None], s.Q[None]))
+            self._step_designs = self._designs(
+                [(d.Phi[None], d.P[None], d.Q[None]) for d in
+                 (c.get(dt_ns) for c in self._caches)])
             self._step_dt = np.array([dt_ns * 1e-9])
             self._last_dt_ns = dt_ns
         out = np.empty((1, _N_OUT))
-        self._kernel(self._step_stacks, _INDEX0, self._step_dt, f, w, out)
+        self._kernel(self._step_designs, _INDEX0, self._step_dt, f, w, out)
         self._primed = True
         self._last_stamp_ns = stamp_ns
         return out[0]

@@ -284,6 +284,11 @@ _WASHOUT_DOC = {
                            0.0, 1.5),
     'tilt.max_rate_rad_s': ('tilt-coordination rate limit [pitch, roll], rad/s (keep it below '
                             'the rotation perception threshold, about 3 deg/s)', 0.0, 2.0),
+    'tilt.scale': ('gain of the tilt channel on the low-passed specific force [x, y], '
+                   'dimensionless, independent of translation.scale', 0.0, 2.0),
+    'tilt.max_acceleration_rad_s2': ('tilt-coordination angular-acceleration limit [pitch, '
+                                     'roll], rad/s^2 (the tilt brakes in time for its target)',
+                                     0.0, 100.0),
     'rotation.scale': ('gain on angular velocity [roll, pitch, yaw] (eq. 4), dimensionless',
                        0.0, 2.0),
     'rotation.cutoff_rad_s': ('natural frequency of the 2nd-order rotational high-pass (eq. 4) '
@@ -293,12 +298,21 @@ _WASHOUT_DOC = {
                                                 'estimates angular acceleration (eq. 5), Hz',
                                                 0.1, 1000.0),
     'gravity_m_s2': ('local gravity, m/s^2', 9.7, 9.9),
+    'gravity_mode': ('reid_nahon: the translational channel takes the specific force in the '
+                     "cabin's attitude, less gravity (no double cue of a tilt); paper: the "
+                     'body-frame specific force with g removed from z (eqs. 1-4 as printed)',
+                     None, None),
+    'pivot_mode': ('washout_point: the cabin moves about the washout position (it is the '
+                   "cabin's motion reference point); paper: the platform rotates about its own "
+                   'centre whatever the washout position (step 5 as printed)', None, None),
 }
 
 
 def _plain(value):
     if isinstance(value, np.ndarray):
         return [float(v) for v in value]
+    if isinstance(value, str):
+        return value
     return float(value)
 
 
