@@ -89,9 +89,11 @@ def test_roll_tilt_sign_reproduces_lateral_specific_force():
 
 
 def test_occupant_low_frequency_specific_force_matches_input():
-    """Fig. 5d: tilt plus residual translation give the (scaled) input specific force."""
+    """Fig. 5d: tilt plus residual translation give the (scaled) input specific force (the
+    paper's form: linear gravity handling, rate-limited tilt without an acceleration limit)."""
     s = fig5(100.0, 30.0)
-    out = run(s)
+    out = run(s, WashoutParameters(gravity_mode='paper', tilt_scale=[0.6, 0.6],
+                                   tilt_max_acceleration_rad_s2=[1e6, 1e6]))
     felt = np.empty((s.t.size, 3))
     for k in range(s.t.size):
         r = rot_zyx(*out.pose[k, 3:])
@@ -115,7 +117,9 @@ def lti_pos(p, i, u, t):
 
 @pytest.mark.parametrize('rate_hz', [100.0, 1000.0])
 def test_discrete_step_responses_match_continuous_transfer_functions(rate_hz):
-    p = WashoutParameters(tilt_max_rate_rad_s=[100.0, 100.0], tilt_max_angle_rad=[1.5, 1.5])
+    # the linear form (gravity_mode 'paper'), no tilt limits: every channel is an LTI system
+    p = WashoutParameters(tilt_max_rate_rad_s=[100.0, 100.0], tilt_max_angle_rad=[1.5, 1.5],
+                          tilt_max_acceleration_rad_s2=[1e6, 1e6], gravity_mode='paper')
     s = make_scenario('fig6', rate_hz, 25.0)
     out = run(s, p)
     u = s.specific_force[:, 0]
@@ -125,8 +129,8 @@ def test_discrete_step_responses_match_continuous_transfer_functions(rate_hz):
     hp_angle = scipy.signal.lsim(([k, 0.0], [1.0, 2 * z * wn, wn ** 2]),
                                  s.angular_velocity[:, 1], s.t)[1]
     # tilt: eq. 2 then the gravity angle (the rate limit is out of reach here)
-    wl, zl = p.tilt_cutoff_rad_s[0], p.tilt_damping_ratio[0]
-    lp = scipy.signal.lsim(([k * wl ** 2], [1.0, 2 * zl * wl, wl ** 2]), u, s.t)[1]
+    wl, zl, kt = p.tilt_cutoff_rad_s[0], p.tilt_damping_ratio[0], p.tilt_scale[0]
+    lp = scipy.signal.lsim(([kt * wl ** 2], [1.0, 2 * zl * wl, wl ** 2]), u, s.t)[1]
     assert_allclose(out.tilt[:, 1], -np.arcsin(lp / G), atol=1e-6)
     assert_allclose(out.pose[:, 4], hp_angle - np.arcsin(lp / G), atol=1e-6)
 
@@ -160,11 +164,20 @@ def test_washout_position_enters_through_eq5():
 
 
 def test_starting_in_a_sustained_manoeuvre_does_not_kick_the_platform():
-    t = np.arange(0.0, 5.0, 0.01)
+    t = np.arange(0.0, 30.0, 0.01)
     f = np.tile([3.0, 0.0, G], (t.size, 1))
+    paper = WashoutFilter(WashoutParameters(gravity_mode='paper')).run(
+        t, f, np.zeros((t.size, 3)))
+    assert np.abs(paper.pose[:, :3]).max() < 1e-12
+    assert paper.tilt[-1, 1] < -0.1            # the sustained part arrives as tilt
+    # Reid & Nahon: as the tilt ramps in, the translational channel hands the force it now
+    # renders over to the tilt, so the platform moves, but smoothly and below the otolith's
+    # threshold (0.17 m/s^2, fidelity.PERCEPTION_THRESHOLDS), and comes back
     out = WashoutFilter().run(t, f, np.zeros((t.size, 3)))
-    assert np.abs(out.pose[:, :3]).max() < 1e-12
-    assert out.tilt[-1, 1] < -0.1            # the sustained part arrives as tilt
+    assert np.abs(out.pose[:20, :3]).max() < 1e-3
+    assert np.abs(out.acceleration).max() < 0.17
+    assert np.abs(out.pose[-100:, :3]).max() < 2e-3
+    assert out.tilt[-1, 1] < -0.1
 
 
 @pytest.mark.parametrize('bad, match', [
@@ -235,3 +248,123 @@ def test_bad_washout_position_is_refused():
         WashoutFilter(None, [1.0, np.nan, 0.0])
     with pytest.raises(ConfigError, match='three finite numbers'):
         WashoutFilter(None, [1.0, 2.0])
+
+
+# -- the complete classical washout: per-axis tilt gains, tilt acceleration, gravity, pivot --
+
+def steps_xy(rate_hz=100.0, duration_s=30.0, fx=2.0, fy=-1.5):
+    t = np.arange(int(duration_s * rate_hz) + 1) / rate_hz
+    f = np.tile([0.0, 0.0, G], (t.size, 1))
+    on = (t >= 1.0) & (t < 20.0)
+    f[on, 0] += fx
+    f[on, 1] += fy
+    return t, f, np.zeros((t.size, 3))
+
+
+def tilt_rates(out, t):
+    return np.diff(out.tilt, axis=0) / np.diff(t)[:, None]     # [roll, pitch] rad/s
+
+
+def test_per_axis_tilt_rate_and_acceleration_limits_hold_each_axis():
+    # unequal limits: a limit read from the other axis fails one of the two bounds
+    deg = np.pi / 180.0
+    p = WashoutParameters(tilt_cutoff_rad_s=[30.0, 30.0], tilt_scale=[1.0, 1.0],
+                          tilt_max_rate_rad_s=[2.0 * deg, 5.0 * deg],
+                          tilt_max_acceleration_rad_s2=[1.0 * deg, 8.0 * deg])
+    t, f, w = steps_xy(1000.0)
+    out = WashoutFilter(p).run(t, f, w)
+    rate = tilt_rates(out, t)
+    acc = np.diff(rate, axis=0) / np.diff(t)[1:, None]
+    # pitch (x) is column 1, roll (y) column 0; limits are given (pitch, roll)
+    assert np.abs(rate[:, 1]).max() == pytest.approx(2.0 * deg, rel=1e-6)
+    assert np.abs(rate[:, 0]).max() == pytest.approx(5.0 * deg, rel=1e-6)
+    assert np.abs(acc[:, 1]).max() <= 1.0 * deg * (1 + 1e-6)
+    assert np.abs(acc[:, 0]).max() <= 8.0 * deg * (1 + 1e-6)
+    assert np.abs(acc[:, 0]).max() > 7.9 * deg          # the roll limit is reached
+    # and the tilt still arrives where gravity reproduces the force, without overshoot
+    settled = (t > 15.0) & (t < 20.0)
+    assert_allclose(out.tilt[settled, 1], -np.arcsin(2.0 / G), atol=1e-4)
+    assert out.tilt[:, 1].min() > -np.arcsin(2.0 / G) - 1e-4
+
+
+def test_tilt_rate_reverses_no_faster_than_the_acceleration_limit():
+    # a surge that reverses while the tilt is at full rate: before the limit the rate went from
+    # +rate_max to -rate_max in one sample (a -10 m/s^2 head spike at 100 Hz)
+    p = WashoutParameters()
+    t = np.arange(0, 20.0, 0.01)
+    f = np.tile([0.0, 0.0, G], (t.size, 1))
+    f[(t > 1.0) & (t < 3.0), 0] = 3.0
+    f[(t >= 3.0) & (t < 5.0), 0] = -3.0
+    out = WashoutFilter(p).run(t, f, np.zeros((t.size, 3)))
+    rate = tilt_rates(out, t)[:, 1]
+    acc = np.diff(rate) / 0.01
+    assert np.abs(acc).max() <= p.tilt_max_acceleration_rad_s2[0] * (1 + 1e-9)
+    assert rate.max() > 0.5 * p.tilt_max_rate_rad_s[0]
+    assert rate.min() < -0.5 * p.tilt_max_rate_rad_s[0]
+
+
+@pytest.mark.parametrize('gains', [(0.3, 0.9), (1.0, 0.5)])
+def test_per_axis_tilt_gains_scale_the_steady_tilt_exactly(gains):
+    p = WashoutParameters(tilt_scale=list(gains), tilt_max_angle_rad=[0.5, 0.5],
+                          translation_scale=[0.2, 0.7, 0.6])
+    fx, fy = 2.0, -1.5
+    t, f, w = steps_xy(100.0, 40.0, fx, fy)
+    out = WashoutFilter(p).run(t, f, w)
+    k = np.searchsorted(t, 19.9)
+    pitch = -np.arcsin(gains[0] * fx / G)
+    roll = np.arcsin(gains[1] * fy / (G * np.cos(pitch)))
+    assert out.tilt[k, 1] == pytest.approx(pitch, abs=1e-6)
+    assert out.tilt[k, 0] == pytest.approx(roll, abs=1e-6)
+
+
+def slow_tilt(rate_hz=100.0):
+    # the vehicle pitches nose-up by 6 deg over 4 s (raised cosine) and rests there: gravity
+    # through its attitude is all it feels
+    t = np.arange(int(40.0 * rate_hz) + 1) / rate_hz
+    theta_end = np.radians(-6.0)
+    u = np.clip((t - 2.0) / 4.0, 0.0, 1.0)
+    theta = theta_end * 0.5 * (1 - np.cos(np.pi * u))
+    rate = np.gradient(theta, t)
+    f = np.column_stack([-G * np.sin(theta), np.zeros(t.size), G * np.cos(theta)])
+    w = np.column_stack([np.zeros(t.size), rate, np.zeros(t.size)])
+    return t, f, w, theta_end
+
+
+def test_a_vehicle_resting_tilted_gets_a_sustained_tilt_and_no_double_cue():
+    t, f, w, theta_end = slow_tilt()
+    base = WashoutParameters(tilt_scale=[1.0, 1.0], translation_scale=[0.8, 0.8, 0.8])
+    rn = WashoutFilter(base).run(t, f, w)
+    paper = WashoutFilter(base.replace(gravity_mode='paper')).run(t, f, w)
+    end = t > 35.0
+    for out in (rn, paper):
+        # the sustained attitude is rendered as tilt, the platform comes back to the centre
+        assert_allclose(out.pose[end, 4], theta_end, atol=2e-3)
+        assert np.abs(out.pose[end, :3]).max() < 2e-3
+    peak_rn = np.abs(rn.pose[:, 0]).max()
+    peak_paper = np.abs(paper.pose[:, 0]).max()
+    # the paper's form cues the gravity component again as surge; Reid & Nahon does not
+    assert peak_paper > 0.02
+    assert peak_rn < 0.5 * peak_paper
+
+
+def test_paper_pivot_rotates_the_platform_about_its_own_centre():
+    s = make_scenario('fig6', 100.0, 20.0)
+    r, centre = np.array([1.2, 0.3, 0.8]), np.array([0.2, 0.0, -0.3])
+    literal = WashoutFilter(WashoutParameters(pivot_mode='paper'), r, centre).run(
+        s.t, s.specific_force, s.angular_velocity)
+    # the same filter with no reference-point shift: the translation is the translational
+    # channel's own output, the rotation about the platform centre
+    unshifted = WashoutFilter(WashoutParameters(), r, r).run(
+        s.t, s.specific_force, s.angular_velocity)
+    assert_allclose(literal.pose, unshifted.pose, rtol=0, atol=1e-15)
+    shifted = WashoutFilter(WashoutParameters(), r, centre).run(
+        s.t, s.specific_force, s.angular_velocity)
+    assert np.abs(shifted.pose[:, :3] - literal.pose[:, :3]).max() > 1e-3
+    assert_allclose(shifted.pose[:, 3:], literal.pose[:, 3:], atol=1e-15)
+
+
+def test_modes_are_checked():
+    with pytest.raises(ConfigError, match='gravity_mode must be one of reid_nahon, paper'):
+        WashoutParameters(gravity_mode='linear')
+    with pytest.raises(ConfigError, match='pivot_mode must be one of washout_point, paper'):
+        WashoutParameters(pivot_mode='centre')

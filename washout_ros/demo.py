@@ -41,12 +41,9 @@ def _summary(scenario, res):
     lines.append(f'  actuator usage sum|l_i - l_neutral|: mean {res.mean_actuator_usage_m:.4f} m, '
                  f'peak {res.actuator_usage_m.max():.4f} m; limits cut '
                  f'{100 * res.limited_fraction:.1f} % of samples')
-    lines.append('  fidelity (perceived, vehicle vs simulator; MSE per unit time):')
-    for name, fid in res.fidelity.items():
-        lines.append(f'    {name:10s} specific force MSE {fid.mse_specific_force:.4f} (m/s^2)^2 '
-                     f'r {fid.correlation_specific_force:+.3f} | angular velocity MSE '
-                     f'{fid.mse_angular_velocity:.2e} (rad/s)^2 r '
-                     f'{fid.correlation_angular_velocity:+.3f}')
+    lines.append('  fidelity (perceived, vehicle vs simulator, beside the platform standing '
+                 'still; MSE per unit time):')
+    lines += [f'    {line}' for line in res.summary()]
     return '\n'.join(lines)
 
 

@@ -65,6 +65,7 @@ from washout_ros.bag import BagError, read_imu
 from washout_ros.core import config as cfg
 from washout_ros.core.chain import config_from_parameters, simulate
 from washout_ros.core.errors import WashoutError
+from washout_ros.core.fidelity import still_perception, warnings_for
 from washout_ros.core.platform import LEG_NAMES
 from washout_ros.core.safety import DEFAULT_MAX_GAP_S
 
@@ -206,10 +207,12 @@ def metrics(result):
             **{f'{k}_samples': int(np.count_nonzero(v)) for k, v in kinds.items()},
             'limited_samples': int(np.count_nonzero(any_cut)),
             'limited_fraction': float(np.mean(any_cut)),
+            'limited_share': float(np.mean(any_cut)),
             'min_translation_scale': float(np.min(cuts[:, 0])),
             'min_rotation_scale': float(np.min(cuts[:, 1])),
         },
         'stamp_gaps': result.stamp_gaps(),
+        'warnings': warnings_for(sim.fidelity, float(np.mean(any_cut))),
     }
 
 
@@ -373,15 +376,27 @@ def write_plots(result, out_dir):
     axes = fig.subplots(len(names), 2, squeeze=False)
     for row, name in enumerate(names):
         vf, vw, sf, sw = sim.perceived[name]
+        fid = sim.fidelity[name]
+        fid_still = still_perception(result.config.washout.gravity_m_s2)[f_axis]
         ax = axes[row, 0]
         ax.plot(t, vf[:, f_axis], label='vehicle')
         ax.plot(t, sf[:, f_axis], '--', label='simulator')
+        ax.axhline(fid_still, color='grey', linestyle=':', label='standing still')
         ax.set_ylabel(f'{name}: perceived {f_label}, m/s^2')
+        ax.set_title(f'MSE ratio to standing still {fid.ratio_specific_force:.2f}, corr '
+                     f'{fid.correlation_specific_force:+.2f}, delay '
+                     f'{1e3 * fid.delay_s[f_axis]:+.0f} ms, false cues '
+                     f'{100 * fid.false_cue_share[f_axis]:.0f} %', fontsize=8)
         ax.legend(loc='best', fontsize=8)
         ax = axes[row, 1]
         ax.plot(t, np.degrees(vw[:, w_axis]), label='vehicle')
         ax.plot(t, np.degrees(sw[:, w_axis]), '--', label='simulator')
+        ax.axhline(0.0, color='grey', linestyle=':', label='standing still')
         ax.set_ylabel(f'{name}: perceived {w_label}, deg/s')
+        ax.set_title(f'MSE ratio {fid.ratio_angular_velocity:.2f}, corr '
+                     f'{fid.correlation_angular_velocity:+.2f}, delay '
+                     f'{1e3 * fid.delay_s[3 + w_axis]:+.0f} ms, false cues '
+                     f'{100 * fid.false_cue_share[3 + w_axis]:.0f} %', fontsize=8)
     for ax in axes[-1]:
         ax.set_xlabel('time, s')
     r = sim.washout_position_m
@@ -473,12 +488,19 @@ def main(argv=None):
               f'{gaps["first_starts_s"][0]:.3f} s). The live washout_filter resets its filters '
               'there and inverse_kinematics fades the platform to neutral; this replay does '
               'not, so after a gap it differs from the live graph.', file=sys.stderr)
-    fidelity = ', '.join(f'{n}: MSE f {f["mse_specific_force"]:.4g} (m/s^2)^2, '
-                         f'corr f {f["correlation_specific_force"]:.3f}'
+    fidelity = ', '.join(f'{n}: MSE f {f["mse_specific_force"]:.4g} vs '
+                         f'{f["still"]["mse_specific_force"]:.4g} (m/s^2)^2 standing still '
+                         f'(ratio {f["ratio_to_still_specific_force"]:.3f}), corr f '
+                         f'{f["correlation_specific_force"]:.3f}, delay '
+                         f'{1e3 * f["delay_specific_force_s"]:+.0f} ms, false cues '
+                         f'{100 * f["false_cue_share_specific_force"]:.1f} %'
                          for n, f in doc['fidelity'].items())
     print(f'washout_replay: {doc["samples"]} samples, {doc["duration_s"]:.2f} s; r_w = '
           f'{doc["washout_position_m"]} m; usage {doc["actuator_usage"]["mean_m"]:.4f} m; '
-          f'{fidelity}; wrote {args.out}')
+          f'limited {100 * doc["limit_cuts"]["limited_share"]:.1f} %; {fidelity}; '
+          f'wrote {args.out}')
+    for warning in doc['warnings']:
+        print(f'washout_replay: warning: {warning}', file=sys.stderr)
     return 0
 
 

@@ -14,7 +14,7 @@ import numpy as np
 
 from washout_ros.core import config as cfg
 from washout_ros.core.errors import ConfigError
-from washout_ros.core.fidelity import actuator_usage
+from washout_ros.core.fidelity import actuator_usage, describe, warnings_for
 from washout_ros.core.perception import Perception
 from washout_ros.core.platform import PlatformGeometry, PoseLimiter
 from washout_ros.core.washout import check_signals, WashoutFilter, WashoutParameters
@@ -147,6 +147,16 @@ class SimulationResult:
     def limited_fraction(self):
         """Fraction of samples where the limits changed the commanded pose."""
         return float(np.mean(np.any(self.cuts[:, :3] < 1.0, axis=1)))
+
+    limited_share = limited_fraction
+
+    def summary(self):
+        """Lines of a fidelity report, each occupant beside the platform standing still, and
+        the warnings of :func:`~washout_ros.core.fidelity.warnings_for`."""
+        lines = [describe(name, fid) for name, fid in self.fidelity.items()]
+        lines.append(f'limits cut {100 * self.limited_share:.1f} % of samples; actuator usage '
+                     f'{self.mean_actuator_usage_m:.4f} m')
+        return lines + [f'warning: {w}' for w in warnings_for(self.fidelity, self.limited_share)]
 
 
 def simulate(config, t, specific_force, angular_velocity, washout_position=None):

@@ -173,6 +173,27 @@ def dt_to_ns(dt_s):
     return np.rint(np.asarray(dt_s, dtype=float) * 1e9).astype(np.int64)
 
 
+_SHARED_STEPS = OrderedDict()
+_SHARED_MAX = 1024
+
+
+def _shared_step(system, dt_ns):
+    # One process-wide memo of discretisations, keyed by the matrices themselves: the chain
+    # builds the same vestibular and derivative systems for every run (the optimiser's and the
+    # tuner's thousands), and a matrix exponential costs more than filtering a whole bag.
+    key = (system.method, system.A.shape, system.B.shape, system.A.tobytes(),
+           system.B.tobytes(), dt_ns)
+    step = _SHARED_STEPS.get(key)
+    if step is None:
+        step = discretize(system, dt_ns * 1e-9)
+        _SHARED_STEPS[key] = step
+        if len(_SHARED_STEPS) > _SHARED_MAX:
+            _SHARED_STEPS.popitem(last=False)
+    else:
+        _SHARED_STEPS.move_to_end(key)
+    return step
+
+
 class DiscretizationCache:
     """Discrete matrices of one system for each interval seen, keyed by integer nanoseconds.
 
@@ -189,7 +210,7 @@ class DiscretizationCache:
         dt_ns = int(dt_ns)
         step = self._steps.get(dt_ns)
         if step is None:
-            step = discretize(self.system, dt_ns * 1e-9)
+            step = _shared_step(self.system, dt_ns)
             self._steps[dt_ns] = step
             if len(self._steps) > self.max_entries:
                 self._steps.popitem(last=False)

@@ -11,13 +11,16 @@ in the platform frame (``head_position_m``); in the vehicle it is at
 upper platform) is therefore ``platform_centre_m`` in vehicle coordinates.
 
 In the vehicle
-    Specific force at the head by eq. 5 with the head's lever arm (angular acceleration from the
-    same band-limited derivative the washout uses), angular velocity unchanged, both through the
-    vestibular model (:mod:`washout_ros.core.vestibular`).
+    Specific force at the head by eq. 5 with the head's lever arm, and the angular velocity,
+    both through the vestibular model (:mod:`washout_ros.core.vestibular`). Before that they
+    carry the lag of the simulator side's derivatives (:func:`vehicle_head_motion_system`):
+    specific force through ``1 / (tau s + 1)^2``, angular velocity through ``1 / (tau s + 1)``,
+    angular acceleration ``s / (tau s + 1)^2``. A platform that reproduces the vehicle's motion
+    exactly is then perceived exactly, with no 16 ms lag on the simulator side only.
 In the simulator
     From the platform pose history (commanded, limited, or from forward kinematics of measured
     lengths): the head's position in the base frame, ``p + R r_h``, differentiated twice and its
-    specific force taken in the head frame, ``f = R^T (a + [0, 0, g])``, so the gravity
+    specific force taken in the head frame, ``f = R^T a + R^T [0, 0, g]``, so the gravity
     component of the tilt is felt as specific force; the platform's body angular velocity from
     the Euler angles and their rates. Derivatives use the band-limited derivative
     ``s / (tau s + 1)`` (twice for acceleration), so a rate-limited corner of the commanded
@@ -34,7 +37,7 @@ import numba
 import numpy as np
 
 from washout_ros.core.errors import ConfigError, InputError
-from washout_ros.core.fidelity import FidelityAccumulator
+from washout_ros.core.fidelity import FidelityAccumulator, still_perception
 from washout_ros.core.lti import (
     ContinuousSystem,
     DiscretizationCache,
@@ -47,6 +50,7 @@ from washout_ros.core.vestibular import VestibularModel
 from washout_ros.core.washout import block_intervals, check_signals, STANDARD_GRAVITY
 
 __all__ = ['Occupant', 'Perception', 'PerceptionOutput', 'simulator_head_motion_system',
+           'vehicle_head_motion_system',
            'ROLES']
 
 #: Roles an occupant can have; a task names its master crew member by name (see config).
@@ -95,17 +99,45 @@ class Occupant:
         object.__setattr__(self, 'head_position_m', r)
 
 
+def vehicle_head_motion_system(cutoff_hz):
+    """The simulator side's derivative lag, applied to the vehicle side.
+
+    The simulator's head acceleration is ``s^2 / (tau s + 1)^2`` of its position and its rates
+    ``s / (tau s + 1)`` of its angles (:func:`simulator_head_motion_system`): the true motion
+    through ``1 / (tau s + 1)^2`` and ``1 / (tau s + 1)``. So that no lag sits on one side only,
+    the vehicle's motion goes through the same: inputs specific force (3) and angular velocity
+    (3) at the CG; outputs the specific force through ``1 / (tau s + 1)^2`` (3), the angular
+    velocity through ``1 / (tau s + 1)`` (3) and the angular acceleration as the simulator side
+    sees it, ``s / (tau s + 1)^2`` (3). Trapezoidal rule, like the simulator side.
+    """
+    tau = 1.0 / (2.0 * np.pi * float(cutoff_hz))
+    # per input, a chain of two first-order lags x1 = u / (tau s + 1), x2 = x1 / (tau s + 1)
+    a = np.array([[-1.0, 0.0], [1.0, -1.0]]) / tau
+    b = np.array([[1.0 / tau], [0.0]])
+    force = ContinuousSystem(a, b, np.array([[0.0, 1.0]]), np.zeros((1, 1)), 'tustin')
+    # x1 is the lagged rate, (x1 - x2) / tau = s x2 the lagged angular acceleration
+    rate = ContinuousSystem(a, b, np.array([[1.0, 0.0], [1.0 / tau, -1.0 / tau]]),
+                            np.zeros((2, 1)), 'tustin')
+    system = ContinuousSystem.block_diag([force] * 3 + [rate] * 3)
+    # outputs were f x, y, z, then (rate, acceleration) per axis
+    order = [0, 1, 2, 3, 5, 7, 4, 6, 8]
+    return ContinuousSystem(system.A, system.B, system.C[order], system.D[order], 'tustin')
+
+
 def simulator_head_motion_system(n_heads, cutoff_hz):
     """Band-limited derivatives for the simulator side.
 
-    Inputs: head positions in the base frame (3 per head), then roll, pitch, yaw. Outputs: head
-    accelerations (3 per head) through ``s^2 / (tau s + 1)^2``, then Euler-angle rates through
-    ``s / (tau s + 1)``.
+    Inputs: head positions in the base frame (3 per head), then roll, pitch, yaw, then gravity
+    in the platform frame ``R^T [0, 0, g]`` (3). Outputs: head accelerations (3 per head)
+    through ``s^2 / (tau s + 1)^2``, then Euler-angle rates through ``s / (tau s + 1)``, then
+    the gravity through ``1 / (tau s + 1)^2``: the specific force is the sum of two signals that
+    both carry the same lag, as the vehicle side's does (:func:`vehicle_head_motion_system`).
     """
     tau = 1.0 / (2.0 * np.pi * float(cutoff_hz))
     second = ContinuousSystem.from_tf([1.0, 0.0, 0.0], [tau * tau, 2.0 * tau, 1.0], 'tustin')
     first = derivative_system(cutoff_hz, 1)
-    return ContinuousSystem.block_diag([second] * (3 * n_heads) + [first] * 3)
+    lag = ContinuousSystem.from_tf([1.0], [tau * tau, 2.0 * tau, 1.0], 'tustin')
+    return ContinuousSystem.block_diag([second] * (3 * n_heads) + [first] * 3 + [lag] * 3)
 
 
 @numba.njit(cache=True)
@@ -113,7 +145,7 @@ def head_motion_kernel(phi, p, q, c, d, index, poses, heads, gravity, x, u_prev,
     """Simulator head motion for a block: ``out`` (N, H, 6) = specific force (3), rates (3)."""
     n = poses.shape[0]
     n_heads = heads.shape[0]
-    m = 3 * n_heads + 3
+    m = 3 * n_heads + 6
     u = np.empty(m)
     y = np.empty(m)
     rot = np.empty((3, 3))
@@ -129,6 +161,8 @@ def head_motion_kernel(phi, p, q, c, d, index, poses, heads, gravity, x, u_prev,
         u[3 * n_heads] = roll
         u[3 * n_heads + 1] = pitch
         u[3 * n_heads + 2] = yaw
+        for i in range(3):
+            u[3 * n_heads + 3 + i] = rot[2, i] * gravity
         j = index[k]
         foh_sample(phi[j], p[j], q[j], c, d, x, u_prev, u, y, primed or k > 0)
         dr, dp, dy = y[3 * n_heads], y[3 * n_heads + 1], y[3 * n_heads + 2]
@@ -139,9 +173,10 @@ def head_motion_kernel(phi, p, q, c, d, index, poses, heads, gravity, x, u_prev,
         for h in range(n_heads):
             a0 = y[3 * h]
             a1 = y[3 * h + 1]
-            a2 = y[3 * h + 2] + gravity
+            a2 = y[3 * h + 2]
             for i in range(3):
-                out[k, h, i] = rot[0, i] * a0 + rot[1, i] * a1 + rot[2, i] * a2
+                out[k, h, i] = (rot[0, i] * a0 + rot[1, i] * a1 + rot[2, i] * a2
+                                + y[3 * n_heads + 3 + i])
             out[k, h, 3] = w0
             out[k, h, 4] = w1
             out[k, h, 5] = w2
@@ -173,10 +208,15 @@ class Perception:
         acceleration and rates); the washout's ``transfer.angular_acceleration_cutoff_hz``.
     vestibular : dict, optional
         Keyword arguments of :class:`~washout_ros.core.vestibular.VestibularModel`.
+    thresholds : (6,) array_like, optional
+        Perception thresholds of the false-cue measure
+        (:data:`~washout_ros.core.fidelity.PERCEPTION_THRESHOLDS` by default).
+    max_lag_s : float
+        Range of the delay measure, s.
     """
 
     def __init__(self, occupants, platform_centre_m, gravity_m_s2=STANDARD_GRAVITY,
-                 derivative_cutoff_hz=20.0, vestibular=None):
+                 derivative_cutoff_hz=20.0, vestibular=None, thresholds=None, max_lag_s=1.0):
         self.occupants = tuple(occupants)
         if not self.occupants:
             raise ConfigError('no occupants: configure at least one under occupants.names')
@@ -193,7 +233,9 @@ class Perception:
         self.heads_platform = np.ascontiguousarray([o.head_position_m for o in self.occupants])
         self.heads_vehicle = self.heads_platform + c
         self._vestibular_kwargs = dict(vestibular or {})
-        self._deriv = StateSpaceFilter(derivative_system(derivative_cutoff_hz))
+        self._fidelity_kwargs = dict(still=still_perception(self.gravity_m_s2),
+                                     thresholds=thresholds, max_lag_s=max_lag_s)
+        self._vehicle = StateSpaceFilter(vehicle_head_motion_system(derivative_cutoff_hz))
         self._sim_system = simulator_head_motion_system(len(self.occupants),
                                                         derivative_cutoff_hz)
         self._sim_cache = DiscretizationCache(self._sim_system)
@@ -201,7 +243,7 @@ class Perception:
 
     def reset(self):
         """Back to the initial state; the fidelity accumulators start afresh."""
-        self._deriv.reset()
+        self._vehicle.reset()
         n = self._sim_system.n_states
         self._sim_x = np.zeros(n)
         self._sim_u = np.zeros(self._sim_system.n_inputs)
@@ -209,7 +251,8 @@ class Perception:
         self._last_stamp_ns = None
         self._vest = {name: (VestibularModel(**self._vestibular_kwargs),
                              VestibularModel(**self._vestibular_kwargs)) for name in self.names}
-        self.fidelity = {name: FidelityAccumulator() for name in self.names}
+        self.fidelity = {name: FidelityAccumulator(**self._fidelity_kwargs)
+                         for name in self.names}
 
     def _init_sim_state(self, pose0):
         # derivative states at the steady state of the first pose: a platform that starts
@@ -250,9 +293,12 @@ class Perception:
                                     dict.fromkeys(self.names, four))
         dt_ns = block_intervals(stamps, self._last_stamp_ns if self._primed else None)
         if not self._primed:
-            self._deriv.reset(self._deriv.system.steady_state(w[0]))
+            self._vehicle.reset(self._vehicle.system.steady_state(np.concatenate([f[0], w[0]])))
             self._init_sim_state(poses[0])
-        dw = self._deriv.run(dt_ns, w)
+        lagged = self._vehicle.run(dt_ns, np.hstack([f, w]))
+        f_lag = np.ascontiguousarray(lagged[:, :3])
+        w_lag = np.ascontiguousarray(lagged[:, 3:6])
+        dw = np.ascontiguousarray(lagged[:, 6:])
         phi, p, q, index = self._sim_cache.stacks(dt_ns)
         sim = np.empty((stamps.size, len(self.names), 6))
         head_motion_kernel(phi, p, q, self._sim_system.C, self._sim_system.D, index, poses,
@@ -263,13 +309,13 @@ class Perception:
         head, perceived = {}, {}
         dt_s = dt_ns * 1e-9
         for h, name in enumerate(self.names):
-            vf = transfer(f, w, dw, self.heads_vehicle[h])
+            vf = transfer(f_lag, w_lag, dw, self.heads_vehicle[h])
             sf = np.ascontiguousarray(sim[:, h, :3])
             sw = np.ascontiguousarray(sim[:, h, 3:])
             vest_v, vest_s = self._vest[name]
-            pvf, pvw = vest_v.run(dt_ns, vf, w)
+            pvf, pvw = vest_v.run(dt_ns, vf, w_lag)
             psf, psw = vest_s.run(dt_ns, sf, sw)
-            head[name] = (vf, w, sf, sw)
+            head[name] = (vf, w_lag, sf, sw)
             perceived[name] = (pvf, pvw, psf, psw)
             self.fidelity[name].update(dt_s, np.hstack([pvf, pvw]), np.hstack([psf, psw]))
         return PerceptionOutput(head, perceived)

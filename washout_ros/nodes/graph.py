@@ -31,6 +31,7 @@ from rclpy.parameter import Parameter
 
 from washout_ros.core.config import default_config_path
 from washout_ros.core.errors import WashoutError
+from washout_ros.core.fidelity import describe, warnings_for
 from washout_ros.nodes.common import make_executor, print_help_if_asked, spin_until_shutdown
 from washout_ros.nodes.inverse_kinematics import InverseKinematicsNode
 from washout_ros.nodes.sensation_evaluator import SensationEvaluatorNode
@@ -72,14 +73,11 @@ def summary(nodes):
              f'{evaluator.samples} evaluated',
              f'  washout position {np.array2string(washout.washout_position, precision=3)} m',
              '  fidelity, perceived in the vehicle vs in the simulator (MSE per unit time, '
-             'eq. 6):']
+             'eq. 6), beside the platform standing still:']
+    fidelity = evaluator.fidelity()
     for o in evaluator.occupants:
-        fid = evaluator.fidelity()[o.name]
-        lines.append(f'  {o.name:>10s} ({o.role}): specific force MSE '
-                     f'{fid.mse_specific_force:.4g} (m/s^2)^2, correlation '
-                     f'{fid.correlation_specific_force:+.3f}; angular velocity MSE '
-                     f'{fid.mse_angular_velocity:.4g} (rad/s)^2, correlation '
-                     f'{fid.correlation_angular_velocity:+.3f}')
+        lines.append(f'  {describe(f"{o.name} ({o.role})", fidelity[o.name])}')
+    lines += [f'  warning: {w}' for w in warnings_for(fidelity, ik.limited_share)]
     return '\n'.join(lines)
 
 

@@ -145,6 +145,7 @@ class InverseKinematicsNode(Node):
         self._marker_stamp_ns = None
         self._base_frame = p['base_frame_id']
         self.samples = 0
+        self.limited_samples = 0
         self._drops = DropCounter(self)
         self._drops_reported = 0
         self._reset_period()
@@ -222,11 +223,18 @@ class InverseKinematicsNode(Node):
         self._latest = (stamp_ns, out.pose, out.lengths_m)
         self._period_samples += 1
         report = out.report.tolist()
+        if report[0] < 1.0 or report[1] < 1.0 or report[2] < 1.0:
+            self.limited_samples += 1
         for i in range(3):
             if report[i] < 1.0:
                 self._cut[i] += 1
                 if report[i] < self._min_scale[i]:
                     self._min_scale[i] = report[i]
+
+    @property
+    def limited_share(self):
+        """Share of the published samples whose pose the limits cut (0 before any)."""
+        return self.limited_samples / self.samples if self.samples else 0.0
 
     # -- faults ------------------------------------------------------------------------------
 

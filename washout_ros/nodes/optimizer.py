@@ -49,7 +49,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 
 from washout_ros.bag import BagError, read_imu
-from washout_ros.core.chain import config_from_parameters
+from washout_ros.core.chain import config_from_parameters, simulate
 from washout_ros.core.errors import ConfigError, WashoutError
 from washout_ros.core.fitness import fitness_settings, WashoutFitness
 from washout_ros.core.optimize import METHODS, minimize
@@ -114,6 +114,22 @@ def optimise(fitness, settings, lower, upper, progress=None):
                     swarm_size=settings.swarm_size, max_iter=settings.max_iter,
                     max_evals=max(settings.max_evals, settings.swarm_size), seed=settings.seed,
                     callback=progress)
+
+
+def fidelity_report(config, trajectories, names, position):
+    """Per bag, at the common position and at ``position``: each occupant's fidelity beside
+    the platform standing still (``Fidelity.as_dict``), the limited share and the report's
+    lines (:meth:`~washout_ros.core.chain.SimulationResult.summary`)."""
+    out = {}
+    for name, (stamps, f, w) in zip(names, trajectories):
+        doc = {}
+        for where, r in (('common', config.common_washout_position_m), ('optimum', position)):
+            sim = simulate(config, stamps, f, w, r)
+            doc[where] = {'washout_position_m': [float(v) for v in r],
+                          'fidelity': {n: fid.as_dict() for n, fid in sim.fidelity.items()},
+                          'limited_share': sim.limited_share, 'summary': sim.summary()}
+        out[str(name)] = doc
+    return out
 
 
 def _yaml_text(position, comment):
@@ -282,10 +298,15 @@ def _run(node):
             'fitness_at_common_position': common,
             'summary': f'{settings.method} over {", ".join(bags)} ({settings.mode}, '
                        f'{settings.task}); {result.message}'}
+    info['fidelity'] = fidelity_report(config, trajectories, bags, result.x)
     write_result(result, o('output'), o('history'), info)
     print(f'optimizer: best washout_position {np.round(result.x, 4).tolist()} m, fitness '
           f'{result.fun:.6g} (common position: {common:.6g}); wrote {o("output")} and '
           f'{o("history")}', flush=True)
+    for bag, doc in info['fidelity'].items():
+        for where in ('common', 'optimum'):
+            for line in doc[where]['summary']:
+                print(f'optimizer: {bag}, {where}: {line}', flush=True)
     if interrupted:
         print('optimizer: interrupted; the best position so far is written, nothing pushed',
               file=sys.stderr, flush=True)

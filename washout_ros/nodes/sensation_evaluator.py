@@ -290,12 +290,24 @@ class SensationEvaluatorNode(Node):
                       'mse_specific_force_m2_s4': fid.mse_specific_force,
                       'mse_angular_velocity_rad2_s2': fid.mse_angular_velocity,
                       'correlation_specific_force': fid.correlation_specific_force,
-                      'correlation_angular_velocity': fid.correlation_angular_velocity}
+                      'correlation_angular_velocity': fid.correlation_angular_velocity,
+                      'still_mse_specific_force_m2_s4': fid.still_mse_specific_force,
+                      'still_mse_angular_velocity_rad2_s2': fid.still_mse_angular_velocity,
+                      'ratio_to_still_specific_force': fid.ratio_specific_force,
+                      'ratio_to_still_angular_velocity': fid.ratio_angular_velocity,
+                      'delay_specific_force_s': fid.delay_specific_force_s,
+                      'delay_angular_velocity_s': fid.delay_angular_velocity_s,
+                      'false_cue_share_specific_force': fid.false_cue_share_specific_force,
+                      'false_cue_share_angular_velocity': fid.false_cue_share_angular_velocity}
             for i, axis in enumerate(('f_x', 'f_y', 'f_z', 'w_x', 'w_y', 'w_z')):
                 values[f'mse_{axis}'] = float(fid.mse[i])
                 values[f'correlation_{axis}'] = float(fid.correlation[i])
-            statuses.append((f'{self.get_name()}: {o.name} fidelity', 'ok',
-                             f'{fid.samples} samples', o.name, values))
+            worse = fid.ratio_specific_force > 1.0
+            statuses.append((f'{self.get_name()}: {o.name} fidelity', 'warn' if worse else 'ok',
+                             (f'WORSE THAN STANDING STILL (MSE ratio '
+                              f'{fid.ratio_specific_force:.3f}), ' if worse else
+                              f'MSE ratio to standing still {fid.ratio_specific_force:.3f}, ')
+                             + f'{fid.samples} samples', o.name, values))
         self._fidelity_pub.publish(cv.diagnostic_array(stamp, statuses))
         dropped = self._drops.total
         level = 'warn' if dropped > self._drops_reported else 'ok'

@@ -1,0 +1,62 @@
+"""Perception: a platform that reproduces the vehicle's motion exactly is perceived exactly.
+
+The vehicle side and the simulator side go through the same derivative lag (issue: symmetric
+perception). The references are the vehicle's motion in closed form; the simulator side sees
+only the platform pose history, so the two sides share no code but the vestibular model.
+"""
+
+import numpy as np
+import pytest
+
+from washout_ros.core.perception import Occupant, Perception
+from washout_ros.core.washout import STANDARD_GRAVITY
+
+G = STANDARD_GRAVITY
+
+
+def perceive(t, f, w, poses, heads=((0.0, 0.0, 0.85),), rate_hz=None):
+    occupants = [Occupant(f'o{i}', 'crew', h) for i, h in enumerate(heads)]
+    out = Perception(occupants, (0.0, 0.0, 0.0), G, 20.0).run(t, f, w, poses)
+    return [out.perceived[o.name] for o in occupants]
+
+
+def sine(rate_hz, freq_hz, duration_s=6.0):
+    t = np.arange(int(duration_s * rate_hz) + 1) / rate_hz
+    return t, 2.0 * np.pi * freq_hz
+
+
+@pytest.mark.parametrize('rate_hz', [100.0, 1000.0])
+def test_exact_surge_is_perceived_exactly(rate_hz):
+    t, om = sine(rate_hz, 1.0)
+    amp = 0.05
+    poses = np.zeros((t.size, 6))
+    sn, cs = np.sin(om * t), np.cos(om * t)
+    poses[:, 0] = amp * sn ** 3        # starts at rest at neutral, with no acceleration
+    f = np.zeros((t.size, 3))
+    f[:, 0] = amp * om * om * (6.0 * sn * cs * cs - 3.0 * sn ** 3)
+    f[:, 2] = G
+    w = np.zeros((t.size, 3))
+    (pvf, pvw, psf, psw), = perceive(t, f, w, poses)
+    peak = np.abs(pvf[:, 0]).max()
+    # one-sided, the 2 x 8 ms lag alone would be 2 * om * tau ~ 10 % of the peak at 1 Hz
+    assert np.abs(pvf[:, 0] - psf[:, 0]).max() < 1e-2 * peak
+    assert np.abs(pvf[:, 2] - psf[:, 2]).max() < 1e-6 * G
+
+
+@pytest.mark.parametrize('rate_hz', [100.0, 1000.0])
+def test_exact_pitch_with_lever_arms_is_perceived_exactly(rate_hz):
+    # the vehicle pitches about its CG, which the platform centre stands for; heads off-centre
+    # get the lever-arm terms of eq. 5 on the vehicle side and the head's path on the other
+    t, om = sine(rate_hz, 0.8)
+    amp = np.radians(4.0)
+    theta = amp * (1.0 - np.cos(om * t))
+    rate = amp * om * np.sin(om * t)
+    poses = np.zeros((t.size, 6))
+    poses[:, 4] = theta
+    f = np.column_stack([-G * np.sin(theta), np.zeros(t.size), G * np.cos(theta)])
+    w = np.column_stack([np.zeros(t.size), rate, np.zeros(t.size)])
+    heads = ((0.0, 0.0, 0.85), (0.9, 0.3, 1.2))
+    for pvf, pvw, psf, psw in perceive(t, f, w, poses, heads):
+        span = np.abs(pvf[:, :2] - pvf[0, :2]).max()
+        assert np.abs(pvf - psf).max() < 5e-3 * span
+        assert np.abs(pvw - psw).max() < 3e-3 * np.abs(pvw).max()
