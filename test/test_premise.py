@@ -51,14 +51,14 @@ def _predicted_error(p, w0, omega, x, r_w):
     force at the CG and the washout position ``r_w``; small-angle, linear (no limits)."""
     s = 1j * w0
     tau = 1.0 / (2 * np.pi * p.angular_acceleration_cutoff_hz)
-    d1 = _freq([1.0], [tau, 1.0], w0)             # angular acceleration estimate / true
-    d2 = d1 * d1                                   # simulator head acceleration / true
+    d1 = _freq([1.0], [tau, 1.0], w0)             # the washout's angular acceleration / true
+    d2 = d1 * d1                                   # either side's head specific force / true
     trans = np.array([p.translation_scale[i] * _freq(
         [1.0, 0.0, 0.0, 0.0],
         np.polymul([1.0, 2 * p.translation_damping_ratio[i] * p.translation_cutoff_rad_s[i],
                     p.translation_cutoff_rad_s[i] ** 2], [1.0, p.translation_break_rad_s[i]]),
         w0) for i in range(3)])
-    tilt = np.array([p.translation_scale[i] * _freq(
+    tilt = np.array([p.tilt_scale[i] * _freq(
         [p.tilt_cutoff_rad_s[i] ** 2],
         [1.0, 2 * p.tilt_damping_ratio[i] * p.tilt_cutoff_rad_s[i], p.tilt_cutoff_rad_s[i] ** 2],
         w0) for i in range(2)])
@@ -67,13 +67,18 @@ def _predicted_error(p, w0, omega, x, r_w):
         [1.0, 2 * p.rotation_damping_ratio[i] * p.rotation_cutoff_rad_s[i],
          p.rotation_cutoff_rad_s[i] ** 2], w0) for i in range(3)])
     dw = s * omega
-    f_x = d1 * np.cross(dw, x)
+    # the vehicle side carries the simulator side's lag (perception module doc)
+    f_x = d2 * np.cross(dw, x)
     f_w = d1 * np.cross(dw, r_w)
     # platform angles: high-passed rotation plus tilt coordination (roll = f_y/g, pitch = -f_x/g)
     theta = angle * omega + np.array([tilt[1] * f_w[1] / G, -tilt[0] * f_w[0] / G, 0.0])
+    # Reid & Nahon: the translational channel takes the force in the cabin's attitude,
+    # R f = f + theta x [0, 0, g] to first order
+    u = f_w + (G * np.array([theta[1], -theta[0], 0.0]) if p.gravity_mode == 'reid_nahon'
+               else 0.0)
     # the platform moves W by the translational channel and rotates the cabin about W
-    head_acc = d2 * (trans * f_w + s * s * np.cross(theta, x - r_w))
-    f_sim = head_acc + G * np.array([-theta[1], theta[0], 0.0])
+    head_acc = d2 * (trans * u + s * s * np.cross(theta, x - r_w))
+    f_sim = head_acc + d2 * G * np.array([-theta[1], theta[0], 0.0])
     return f_x - f_sim, f_x
 
 
@@ -98,8 +103,16 @@ def _phasors(t, x, w0, settle_s=40.0):
     return c[0] - 1j * c[1]
 
 
+def _linear(cfg, gravity_mode):
+    # the law is first order: keep the tilt's acceleration limit out of reach
+    return replace(cfg, washout=cfg.washout.replace(
+        gravity_mode=gravity_mode, tilt_max_acceleration_rad_s2=np.array([1e3, 1e3])))
+
+
+@pytest.mark.parametrize('gravity_mode', ['reid_nahon', 'paper'])
 @pytest.mark.parametrize('axis', [0, 1, 2], ids=['roll', 'pitch', 'yaw'])
-def test_chain_follows_the_lever_arm_law(spaag, axis):
+def test_chain_follows_the_lever_arm_law(spaag, axis, gravity_mode):
+    spaag = _linear(spaag, gravity_mode)
     w0, amplitude = np.pi, 0.05              # 0.5 Hz, small: no limit, no tilt-rate limit
     t, f, w, omega = _oscillation(axis, amplitude, w0)
     heads = _heads(spaag)
@@ -111,6 +124,9 @@ def test_chain_follows_the_lever_arm_law(spaag, axis):
         assert r.limited_fraction == 0.0
         rate = np.abs(np.diff(r.washout.tilt, axis=0)) * 100.0
         assert np.all(rate < 0.9 * p.tilt_max_rate_rad_s[::-1]), 'tilt rate limit engaged'
+        acc = np.abs(np.diff(r.washout.tilt, 2, axis=0)) * 1e4
+        assert np.all(acc < 0.9 * p.tilt_max_acceleration_rad_s2[::-1]), 'tilt acc limit'
+
         for name, x in heads.items():
             vehicle_f, _, simulator_f, _ = r.head[name]
             measured = _phasors(t, vehicle_f - simulator_f, w0)
@@ -123,6 +139,7 @@ def test_default_tuning_reproduces_a_yaw_cue_best_about_the_rotation_centre(spaa
     # The law's consequence for the default tuning (rotational channel closer to 1 than the
     # translational at 0.5 Hz): the driver, 2.3 m off the yaw axis, is reproduced better with
     # the washout position on the axis than at the driver's own head.
+    spaag = _linear(spaag, 'reid_nahon')
     w0 = np.pi
     t, f, w, omega = _oscillation(2, 0.05, w0)
     x = _heads(spaag)['driver']

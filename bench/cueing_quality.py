@@ -1,0 +1,149 @@
+"""What the occupants feel on realistic manoeuvres, against a platform standing still.
+
+For every scenario (the tuning set ``fig6`` + ``scenarios.REALISTIC``, and the held-out
+``scenarios.HELD_OUT``, which no tuning sees), with the one-occupant cabin
+(``config/washout.yaml``) and the SPAAG cabin (``config/spaag.yaml``), per occupant, for:
+
+``still``
+    the platform standing still at neutral (the baseline every ratio is relative to);
+``paper``
+    the paper's classical washout as printed: gravity in the linear form, the platform rotating
+    about its own centre (step 5), the tilt fed with the translation gain and only rate-limited,
+    with the classical tuning this package shipped before (``CLASSICAL``);
+``default``
+    the shipped default (``config/*.yaml``): the complete classical washout, tuned by
+    ``bench/tune_default.py`` on the tuning set only.
+
+Columns: specific-force MSE, (m/s^2)^2, and its ratio to standing still; specific-force
+correlation; angular-velocity MSE, (rad/s)^2, and correlation; delay of the specific force (lag
+of the best cross-covariance, ms, negative when the simulator leads); false-cue share of the
+specific force (%); share of samples the limits cut (%); mean actuator usage (m).
+
+A second table compares the two readings of step 5 at washout positions away from the platform
+centre (the crew heads of the SPAAG): the cabin moving about the washout point (default) and
+the platform rotating about its own centre (``pivot_mode: paper``).
+
+Ends with one line of name=value pairs: ``worst_ratio_to_static`` (the master occupant, worst
+over the realistic manoeuvres, held-out included, single and SPAAG), ``max_limited_share``,
+``max_tilt_rate_deg_s``, ``lane_change_driver_corr`` and the held-out worst ratio apart.
+Run: ``python bench/cueing_quality.py`` from the package root (about half a minute).
+"""
+
+import dataclasses
+import os
+import sys
+
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+from washout_ros.core.chain import load_config, simulate  # noqa: E402
+from washout_ros.core.scenarios import HELD_OUT, make_scenario, REALISTIC  # noqa: E402
+from washout_ros.core.washout import WashoutParameters  # noqa: E402
+
+TUNING = ('fig6',) + REALISTIC
+CONFIGS = (('single', 'config/washout.yaml', 'driver'), ('spaag', 'config/spaag.yaml', 'driver'))
+
+#: The classical tuning this package shipped before the default was tuned (Reid & Nahon in
+#: critically damped form), with the paper's structure.
+CLASSICAL = dict(translation_scale=[0.6, 0.6, 0.6], translation_cutoff_rad_s=[2.5, 2.5, 4.0],
+                 translation_damping_ratio=[1.0, 1.0, 1.0],
+                 translation_break_rad_s=[0.25, 0.25, 0.4], tilt_cutoff_rad_s=[2.0, 2.0],
+                 tilt_damping_ratio=[1.0, 1.0], tilt_max_angle_rad=[0.2618, 0.2618],
+                 tilt_max_rate_rad_s=[0.05236, 0.05236], tilt_scale=[0.6, 0.6],
+                 tilt_max_acceleration_rad_s2=[1e6, 1e6], rotation_scale=[0.6, 0.6, 0.6],
+                 rotation_cutoff_rad_s=[1.0, 1.0, 1.0], rotation_damping_ratio=[1.0, 1.0, 1.0],
+                 gravity_mode='paper', pivot_mode='paper')
+
+
+def variants(config):
+    paper = WashoutParameters(**CLASSICAL, gravity_m_s2=config.washout.gravity_m_s2,
+                              angular_acceleration_cutoff_hz=(
+                                  config.washout.angular_acceleration_cutoff_hz))
+    return (('paper', dataclasses.replace(config, washout=paper)), ('default', config))
+
+
+def row(res, name):
+    fid = res.fidelity[name]
+    tilt_rate = np.abs(np.diff(res.washout.tilt, axis=0)).max() / np.diff(res.t).min()
+    return {'mse_f': fid.mse_specific_force, 'still_f': fid.still_mse_specific_force,
+            'ratio_f': fid.ratio_specific_force, 'corr_f': fid.correlation_specific_force,
+            'mse_w': fid.mse_angular_velocity, 'still_w': fid.still_mse_angular_velocity,
+            'corr_w': fid.correlation_angular_velocity, 'delay_ms': 1e3 * fid.delay_specific_force_s,
+            'false': 100 * fid.false_cue_share_specific_force,
+            'limited': 100 * res.limited_share, 'usage': res.mean_actuator_usage_m,
+            'tilt_deg_s': float(np.degrees(tilt_rate))}
+
+
+def main():
+    header = (f'{"scenario":20s} {"cabin":6s} {"occupant":10s} {"method":8s} {"MSE f":>8s} '
+              f'{"ratio":>6s} {"corr f":>7s} {"MSE w":>9s} {"corr w":>7s} {"delay":>7s} '
+              f'{"false":>6s} {"limit":>6s} {"usage":>7s}')
+    print('Perceived specific force / angular velocity, vehicle vs simulator; ratio = MSE over '
+          'the platform standing still\n' + header)
+    worst = {'tuning': 0.0, 'held_out': 0.0}
+    worst_paper = 0.0
+    max_limited = 0.0
+    max_tilt = 0.0
+    lane_corr = float('nan')
+    for group, names in (('tuning', TUNING), ('held_out', HELD_OUT)):
+        print(f'-- {group.replace("_", "-")} --')
+        for scen in names:
+            s = make_scenario(scen, 100.0)
+            for cabin, path, master in CONFIGS:
+                config = load_config(os.path.join(ROOT, path))
+                results = [(label, simulate(c, s.t, s.specific_force, s.angular_velocity))
+                           for label, c in variants(config)]
+                for occ in config.occupants:
+                    first = row(results[0][1], occ.name)
+                    print(f'{scen:20s} {cabin:6s} {occ.name:10s} {"still":8s} '
+                          f'{first["still_f"]:8.4f} {1.0:6.3f} {0.0:7.3f} '
+                          f'{first["still_w"]:9.2e} {0.0:7.3f} {"":>7s} {0.0:6.1f} {0.0:6.1f} '
+                          f'{0.0:7.4f}')
+                    for label, res in results:
+                        r = row(res, occ.name)
+                        flag = '  WORSE THAN STILL' if r['ratio_f'] > 1.0 else ''
+                        print(f'{scen:20s} {cabin:6s} {occ.name:10s} {label:8s} '
+                              f'{r["mse_f"]:8.4f} {r["ratio_f"]:6.3f} {r["corr_f"]:7.3f} '
+                              f'{r["mse_w"]:9.2e} {r["corr_w"]:7.3f} {r["delay_ms"]:7.0f} '
+                              f'{r["false"]:6.1f} {r["limited"]:6.1f} {r["usage"]:7.4f}{flag}')
+                        if occ.name != master or scen == 'fig6':
+                            continue
+                        if label == 'default':
+                            worst[group] = max(worst[group], r['ratio_f'])
+                            max_limited = max(max_limited, r['limited'] / 100)
+                            max_tilt = max(max_tilt, r['tilt_deg_s'])
+                            if scen == 'lane_change' and cabin == 'single':
+                                lane_corr = r['corr_f']
+                        else:
+                            worst_paper = max(worst_paper, r['ratio_f'])
+    pivot_table()
+    print(f'worst_ratio_to_static={max(worst.values()):.3f} '
+          f'heldout_worst_ratio_to_static={worst["held_out"]:.3f} '
+          f'tuning_worst_ratio_to_static={worst["tuning"]:.3f} '
+          f'paper_worst_ratio_to_static={worst_paper:.3f} max_limited_share={max_limited:.4f} '
+          f'max_tilt_rate_deg_s={max_tilt:.2f} lane_change_driver_corr={lane_corr:.3f}')
+    return 0
+
+
+def pivot_table():
+    config = load_config(os.path.join(ROOT, 'config/spaag.yaml'))
+    print('\nStep 5, two readings: SPAAG crew specific-force MSE ratio to standing still with the '
+          'washout position at each head (hull_rocking, lane_change)')
+    print(f'{"scenario":14s} {"r_w at":10s} {"pivot":14s} '
+          + ' '.join(f'{o.name:>10s}' for o in config.occupants))
+    for scen in ('hull_rocking', 'lane_change'):
+        s = make_scenario(scen, 100.0)
+        for at in config.occupants:
+            r_w = config.platform_centre_m + at.head_position_m
+            for pivot in ('washout_point', 'paper'):
+                c = dataclasses.replace(config, washout=config.washout.replace(pivot_mode=pivot))
+                res = simulate(c, s.t, s.specific_force, s.angular_velocity, r_w)
+                print(f'{scen:14s} {at.name:10s} {pivot:14s} '
+                      + ' '.join(f'{res.fidelity[o.name].ratio_specific_force:10.3f}'
+                                 for o in config.occupants))
+
+
+if __name__ == '__main__':
+    sys.exit(main())
