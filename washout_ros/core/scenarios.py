@@ -7,9 +7,33 @@ not physically consistent trajectories (the paper does not add the gravity compo
 vehicle's own pitch in Fig. 6, and neither do we).
 
 - ``fig5``: 1 m/s^2 surge step from 2 to 12 s (paper section 6.1, Fig. 5).
-- ``launch_brake``, ``lane_change``, ``slalom_rough``: realistic manoeuvres, driver commands
-  through :class:`washout_ros.core.vehicle.VehicleModel` (physically consistent: gravity through
-  the body's pitch and roll, centripetal term); ``slalom_rough`` adds seeded road roughness.
+- ``launch_brake``, ``lane_change``, ``slalom_rough`` (:data:`REALISTIC`): realistic
+  manoeuvres, driver commands through :class:`washout_ros.core.vehicle.VehicleModel` (physically
+  consistent: gravity through the body's pitch and roll, centripetal term); ``slalom_rough`` adds
+  seeded road roughness. These are the manoeuvres the default cueing is tuned on.
+- ``double_lane_change``, ``brake_in_curve``, ``motorway_rough`` (:data:`HELD_OUT`): realistic
+  manoeuvres made the same way that no tuning ever sees, so that a tuned default can be checked
+  on motion it was not fitted to. Each differs from the tuning set in speed, in the shape of the
+  motion or in how its axes combine:
+
+  - ``double_lane_change``: an ISO 3888-1-style evasive double lane change at 30 m/s
+    (108 km/h): 3 s straight, out by 3.5 m to the left in 2 s, 1 s in the side lane, back by
+    3.5 m in 2 s, straight again. Each lane change is one sine period of yaw-rate command sized
+    so that the path's lateral offset is exactly 3.5 m (see :func:`lane_offset_yaw_rate`); peak
+    lateral acceleration about 4.2 m/s^2 (``v r``), 4.6 m/s^2 specific force with the roll's
+    gravity component. The ISO track itself is laid out for 80 km/h with 30 m transitions; at
+    motorway speed that would need about 17 m/s^2, so the transitions are time-scaled to 60 m.
+    Held out: a faster speed and a two-way (out and back) lateral cue than ``lane_change``.
+  - ``brake_in_curve``: ISO 7975-style braking in a turn on a 100 m radius: straight at 20 m/s,
+    curve entry over 2-4 s, steady cornering at 4 m/s^2 (``v^2 / R``) until 9 s, then braking
+    (speed command ramp -8 m/s^2 to 5 m/s; peak deceleration about 5.7 m/s^2) while the driver
+    holds the curve, so the lateral acceleration falls with the speed squared. Held out: surge
+    and sway cues at once (a combined, not a single-axis, cue).
+  - ``motorway_rough``: a motorway cruise at 120 km/h (33.3 m/s) with a gentle lane drift
+    (0.6 m to the left over 6 s, back over 6 s; about 0.1 m/s^2) on a smoother, faster road than
+    ``slalom_rough`` (another seed; heave 0.4 m/s^2 rms over 1-12 Hz, pitch and roll 0.0025 rad
+    rms over 1-8 Hz). Held out: road content that is mostly above the cueing's pass band, with
+    almost no manoeuvre under it.
 - ``hull_rocking``: the hull rocking at rest on its suspension (roll 0.8 Hz, pitch 1.1 Hz, yaw
   1.3 Hz, faded in over 2 s), gravity through the hull's attitude to first order: rotation cues
   with their lever arms and nothing else (used to test who sits at the washout position).
@@ -26,7 +50,8 @@ import numpy as np
 from washout_ros.core.errors import ConfigError
 from washout_ros.core.washout import STANDARD_GRAVITY
 
-__all__ = ['Scenario', 'make_scenario', 'SCENARIOS', 'scenario_names']
+__all__ = ['Scenario', 'make_scenario', 'SCENARIOS', 'scenario_names', 'REALISTIC',
+           'HELD_OUT', 'lane_offset_yaw_rate']
 
 
 @dataclass(frozen=True)
@@ -166,16 +191,20 @@ def _band_limited(rng, t, sigma, f_lo, f_hi):
     return x * (sigma / std if std > 0 else 0.0)
 
 
-def _rough_ground(t, f, w, seed, heave_sigma, angle_sigma):
-    """Road roughness: body heave acceleration and small pitch/roll oscillations (1-8 Hz).
+def _rough_ground(t, f, w, seed, heave_sigma, angle_sigma, heave_band_hz=(1.0, 8.0),
+                  angle_band_hz=(1.0, 6.0)):
+    """Road roughness: body heave acceleration and small pitch/roll oscillations.
 
-    The pitch and roll perturbations ``d`` are applied consistently to first order: gravity's
-    component ``g d`` appears in the specific force and ``d'`` in the body rates.
+    Seeded band-limited noise: heave acceleration with std ``heave_sigma`` (m/s^2) over
+    ``heave_band_hz``, pitch and roll perturbations ``d`` with std ``angle_sigma`` (rad) over
+    ``angle_band_hz`` (defaults: those of ``slalom_rough``). The perturbations are applied
+    consistently to first order: gravity's component ``g d`` appears in the specific force and
+    ``d'`` in the body rates.
     """
     rng = np.random.default_rng(seed)
-    heave = _band_limited(rng, t, heave_sigma, 1.0, 8.0)
-    d_roll = _band_limited(rng, t, angle_sigma, 1.0, 6.0)
-    d_pitch = _band_limited(rng, t, angle_sigma, 1.0, 6.0)
+    heave = _band_limited(rng, t, heave_sigma, *heave_band_hz)
+    d_roll = _band_limited(rng, t, angle_sigma, *angle_band_hz)
+    d_pitch = _band_limited(rng, t, angle_sigma, *angle_band_hz)
     f = f.copy()
     w = w.copy()
     f[:, 2] += heave
@@ -213,5 +242,102 @@ def slalom_rough(rate_hz=100.0, duration_s=20.0):
                   initial_speed=12.0, rough=(7, 0.6, 0.004))
 
 
+def lane_offset_yaw_rate(t, start_s, duration_s, offset_m, speed_m_s):
+    """Yaw-rate command of one lane change: one sine period that moves the path sideways.
+
+    .. math::
+
+        r_c(t) = \\frac{2\\pi d}{v T^2}\\sin\\frac{2\\pi (t - t_0)}{T}, \\qquad
+        t_0 \\le t < t_0 + T,
+
+    zero elsewhere. Its heading ``psi = int r_c dt`` starts and ends at zero, and at constant
+    speed ``v`` the lateral offset ``v int psi dt`` is ``d`` (small heading angles). The
+    vehicle's first-order yaw response has unit DC gain, so it keeps both integrals: the path
+    of the vehicle itself ends ``d`` to the side, heading straight, only later.
+
+    Parameters
+    ----------
+    t : ndarray, shape (N,)
+        Sample times, s.
+    start_s, duration_s : float
+        ``t_0`` and ``T``, s.
+    offset_m : float
+        ``d``, m; positive to the left (REP-103).
+    speed_m_s : float
+        ``v``, m/s (> 0), constant over the lane change.
+
+    Returns
+    -------
+    ndarray, shape (N,)
+        Yaw-rate command, rad/s.
+    """
+    peak = 2.0 * np.pi * offset_m / (speed_m_s * duration_s ** 2)
+    phase = (t - start_s) / duration_s
+    return np.where((phase >= 0.0) & (phase < 1.0), peak * np.sin(2.0 * np.pi * phase), 0.0)
+
+
+def double_lane_change(rate_hz=100.0, duration_s=20.0):
+    t = _time(rate_hz, duration_s)
+    speed = 30.0
+    r = (lane_offset_yaw_rate(t, 3.0, 2.0, 3.5, speed)
+         + lane_offset_yaw_rate(t, 6.0, 2.0, -3.5, speed))
+    return _drive('double_lane_change', t, np.full(t.size, speed), r,
+                  'double lane change at 30 m/s: 3.5 m to the left over 3-5 s, 1 s in the side '
+                  'lane, back over 6-8 s (yaw-rate command two 2 s sine periods)',
+                  initial_speed=speed)
+
+
+#: ``brake_in_curve``: curve radius (m), speed before braking and after (m/s), braking command
+#: ramp (m/s^2), start of braking (s).
+_CURVE_RADIUS_M = 100.0
+_CURVE_SPEED_M_S = 20.0
+_CURVE_EXIT_SPEED_M_S = 5.0
+_CURVE_BRAKE_M_S2 = 8.0
+_CURVE_BRAKE_START_S = 9.0
+
+
+def brake_in_curve(rate_hz=100.0, duration_s=20.0):
+    from washout_ros.core.vehicle import VehicleModel
+    t = _time(rate_hz, duration_s)
+    v0, radius = _CURVE_SPEED_M_S, _CURVE_RADIUS_M
+    v_cmd = np.clip(v0 - _CURVE_BRAKE_M_S2 * (t - _CURVE_BRAKE_START_S), _CURVE_EXIT_SPEED_M_S,
+                    v0)
+    # The driver holds the 100 m curve: yaw rate r = e v / R, with e a smoothstep curve entry
+    # over 2-4 s. The speed does not depend on the yaw rate, so a first run gives it; the yaw
+    # command leads the wanted rate by the yaw time constant (r_c = r + tau_r dr/dt, the
+    # inverse of the first-order yaw response), as a driver who anticipates the car.
+    model = VehicleModel()
+    model.reset(v0)
+    speed = np.array(model.run(t, v_cmd, np.zeros(t.size)).speed)
+    accel = (v_cmd - speed) / model.params.speed_time_constant_s
+    s = np.clip((t - 2.0) / 2.0, 0.0, 1.0)
+    entry = s * s * (3.0 - 2.0 * s)
+    d_entry = np.where((t > 2.0) & (t < 4.0), 3.0 * s * (1.0 - s), 0.0)
+    rate = entry * speed / radius
+    d_rate = (d_entry * speed + entry * accel) / radius
+    r_cmd = rate + model.params.yaw_rate_time_constant_s * d_rate
+    return _drive('brake_in_curve', t, v_cmd, r_cmd,
+                  'braking in a 100 m curve: 20 m/s, curve entry over 2-4 s, steady at 4 m/s^2 '
+                  'lateral, braking from 9 s (-8 m/s^2 command ramp) to 5 m/s in the curve',
+                  initial_speed=v0)
+
+
+def motorway_rough(rate_hz=100.0, duration_s=20.0):
+    t = _time(rate_hz, duration_s)
+    speed = 120.0 / 3.6
+    r = (lane_offset_yaw_rate(t, 3.0, 6.0, 0.6, speed)
+         + lane_offset_yaw_rate(t, 11.0, 6.0, -0.6, speed))
+    return _drive('motorway_rough', t, np.full(t.size, speed), r,
+                  'motorway cruise at 120 km/h with a gentle 0.6 m lane drift and back, over a '
+                  'smoother, faster road (seeded, heave 1-12 Hz)',
+                  initial_speed=speed, rough=(11, 0.4, 0.0025, (1.0, 12.0), (1.0, 8.0)))
+
+
 SCENARIOS.update({'launch_brake': launch_brake, 'lane_change': lane_change,
-                  'slalom_rough': slalom_rough})
+                  'slalom_rough': slalom_rough, 'double_lane_change': double_lane_change,
+                  'brake_in_curve': brake_in_curve, 'motorway_rough': motorway_rough})
+
+#: The realistic manoeuvres the cueing may be tuned on.
+REALISTIC = ('launch_brake', 'lane_change', 'slalom_rough')
+#: Realistic manoeuvres held out: never used for tuning, only to check a tuning generalises.
+HELD_OUT = ('double_lane_change', 'brake_in_curve', 'motorway_rough')
