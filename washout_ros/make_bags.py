@@ -2,10 +2,12 @@
 
 ``washout_make_bags [--out bags] [--rate-hz 100] [--scenario NAME ...]`` writes one rosbag2 bag
 folder per scenario of :mod:`washout_ros.core.scenarios` (the paper's ``fig5`` and ``fig6``,
-and the realistic manoeuvres where the core has them), each holding ``vehicle/imu``
+the realistic manoeuvres for tuning, :data:`~washout_ros.core.scenarios.REALISTIC`, and those held
+out from it, :data:`~washout_ros.core.scenarios.HELD_OUT`), each holding ``vehicle/imu``
 (``sensor_msgs/Imu``, frame ``base_link``) at ``--rate-hz``. Nothing depends on the clock or on
 randomness: the stamps start at :data:`START_NS` and step by exactly ``1e9 / rate`` ns
-(rounded), the log time equals the stamp, so running the command again gives the same bags.
+(rounded), the log time equals the stamp, so running the command again gives the same bags
+(byte for byte on one machine; on another CPU the floats may differ in the last bits).
 
 Imu fields (REP-145): ``linear_acceleration`` is specific force (+9.81 on z at rest),
 ``angular_velocity`` rad/s, both at the CG in the body frame; no orientation is estimated, so

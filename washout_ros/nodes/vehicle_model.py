@@ -4,7 +4,9 @@ Two sources (parameter ``source``, fixed at start-up):
 
 ``scenario``
     A named scenario of :mod:`washout_ros.core.scenarios` (the paper's Fig. 5 and Fig. 6
-    signals among them), sampled at ``rate_hz`` and played in real time once, or in a loop.
+    signals, realistic manoeuvres for tuning: ``launch_brake``, ``lane_change``,
+    ``slalom_rough``, and held out from tuning: ``double_lane_change``, ``brake_in_curve``,
+    ``motorway_rough``), sampled at ``rate_hz`` and played in real time once, or in a loop.
 ``cmd_vel``
     ``vehicle/cmd_vel`` (``geometry_msgs/Twist``: ``linear.x`` speed command in m/s,
     ``angular.z`` yaw-rate command in rad/s) through the vehicle model of
