@@ -278,33 +278,86 @@ def test_console_script_error_without_traceback(tmp_path):
 BAGS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), 'bags')
 
 
-def test_bundled_bags_are_what_make_bags_writes(tmp_path):
-    from rosbags.rosbag2 import Reader
-    from rosbags.typesys import get_typestore, Stores
+#: Floats of a bag written on another CPU may differ in the last bits (numpy's and numba's
+#: vectorised kernels are chosen per CPU: 1-4 ULP on an AVX-512 machine): relative tolerance, and
+#: an absolute one scaled to each signal's peak for samples that cross zero.
+FLOAT_RTOL = 1e-9
+FLOAT_ATOL_OF_PEAK = 1e-12
 
-    from washout_ros.core.scenarios import make_scenario
+
+def _read_bag_with_rosbags(path, typestore):
+    """Everything in a bag, decoded by the independent ``rosbags`` reader."""
+    from rosbags.rosbag2 import Reader
+
+    with Reader(path) as reader:
+        topics = sorted((c.topic, c.msgtype, c.msgcount) for c in reader.connections)
+        rows = [(c.topic, log_ns, typestore.deserialize_cdr(raw, c.msgtype))
+                for c, log_ns, raw in reader.messages()]
+    return topics, rows
+
+
+def _imu_arrays(rows):
+    msgs = [m for _, _, m in rows]
+    return {
+        'log_ns': np.array([log_ns for _, log_ns, _ in rows], dtype=np.int64),
+        'stamp_ns': np.array([m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
+                              for m in msgs], dtype=np.int64),
+        'frame_id': [m.header.frame_id for m in msgs],
+        'orientation': np.array([[m.orientation.x, m.orientation.y, m.orientation.z,
+                                  m.orientation.w] for m in msgs]),
+        'covariance': np.array([np.concatenate([m.orientation_covariance,
+                                                m.angular_velocity_covariance,
+                                                m.linear_acceleration_covariance])
+                                for m in msgs]),
+        'specific_force': np.array([[m.linear_acceleration.x, m.linear_acceleration.y,
+                                     m.linear_acceleration.z] for m in msgs]),
+        'angular_velocity': np.array([[m.angular_velocity.x, m.angular_velocity.y,
+                                       m.angular_velocity.z] for m in msgs]),
+    }
+
+
+def _assert_close_floats(got, want, where):
+    atol = FLOAT_ATOL_OF_PEAK * max(float(np.max(np.abs(want))), 1.0)
+    assert_allclose(got, want, rtol=FLOAT_RTOL, atol=atol,
+                    err_msg=f'{where} is stale: run washout_make_bags --out bags')
+
+
+def test_bundled_bags_are_what_make_bags_writes(tmp_path):
+    # Decoded values, not bytes: integers (stamps, log times, counts) and strings exactly, the
+    # constant fields exactly (copies of literals), the computed floats to FLOAT_RTOL.
+    from rosbags.typesys import get_typestore, Stores
+    import yaml
+
+    from washout_ros.core.scenarios import make_scenario, scenario_names
     from washout_ros.make_bags import main as make_bags_main
 
     assert make_bags_main(['--out', str(tmp_path)]) == 0
-    names = sorted(n for n in os.listdir(tmp_path))
-    assert {'fig5', 'fig6'} <= set(names)
+    names = sorted(os.listdir(tmp_path))
+    assert names == scenario_names()
+    bundled = sorted(n for n in os.listdir(BAGS) if os.path.isdir(os.path.join(BAGS, n)))
+    assert bundled == names, 'bags/ lacks a scenario or has an extra one: run make_bags'
     typestore = get_typestore(Stores.ROS2_JAZZY)
     for name in names:
-        for file in ('metadata.yaml', f'{name}_0.mcap'):
-            with open(os.path.join(BAGS, name, file), 'rb') as a, \
-                    open(tmp_path / name / file, 'rb') as b:
-                assert a.read() == b.read(), f'bags/{name}/{file} is stale: run make_bags'
+        assert sorted(os.listdir(os.path.join(BAGS, name))) == \
+            sorted(os.listdir(tmp_path / name)) == sorted(['metadata.yaml', f'{name}_0.mcap'])
+        # metadata.yaml holds integers and strings only: equal as parsed YAML
+        with open(os.path.join(BAGS, name, 'metadata.yaml')) as a, \
+                open(tmp_path / name / 'metadata.yaml') as b:
+            assert yaml.safe_load(a) == yaml.safe_load(b), f'bags/{name}/metadata.yaml is stale'
+        topics, rows = _read_bag_with_rosbags(os.path.join(BAGS, name), typestore)
+        fresh_topics, fresh_rows = _read_bag_with_rosbags(tmp_path / name, typestore)
+        assert topics == fresh_topics == [('/vehicle/imu', 'sensor_msgs/msg/Imu', len(rows))]
+        ours, fresh = _imu_arrays(rows), _imu_arrays(fresh_rows)
+        for key in ('log_ns', 'stamp_ns', 'frame_id', 'orientation', 'covariance'):
+            assert np.array_equal(ours[key], fresh[key]), f'bags/{name}: {key} differs'
+        for key in ('specific_force', 'angular_velocity'):
+            _assert_close_floats(ours[key], fresh[key], f'bags/{name} {key}')
         # the independent reader sees the scenario's samples at exactly 100 Hz
         scenario = make_scenario(name, 100.0)
-        with Reader(os.path.join(BAGS, name)) as reader:
-            msgs = [typestore.deserialize_cdr(raw, c.msgtype) for c, _, raw in
-                    reader.messages()]
-        assert len(msgs) == scenario.t.size
-        stamps = np.array([m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in msgs])
-        assert np.all(np.diff(stamps) == 10**7)
-        f = np.array([[m.linear_acceleration.x, m.linear_acceleration.y,
-                       m.linear_acceleration.z] for m in msgs])
-        w = np.array([[m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z]
-                      for m in msgs])
-        assert_array_equal(f, scenario.specific_force)
-        assert_array_equal(w, scenario.angular_velocity)
+        assert len(rows) == scenario.t.size
+        assert np.all(np.diff(ours['stamp_ns']) == 10**7)
+        assert np.array_equal(ours['log_ns'], ours['stamp_ns'])
+        assert set(ours['frame_id']) == {'base_link'}
+        _assert_close_floats(ours['specific_force'], scenario.specific_force, f'bags/{name}')
+        _assert_close_floats(ours['angular_velocity'], scenario.angular_velocity,
+                             f'bags/{name}')
