@@ -212,3 +212,14 @@ def test_lane_offset_yaw_rate_moves_the_path_by_the_offset(offset_m, speed_m_s, 
     assert_allclose(heading[-1], 0.0, atol=1e-9)
     assert_allclose(lateral[-1], offset_m, rtol=1e-5)
     assert np.all(r[(t < 2.0) | (t >= 2.0 + duration_s)] == 0.0)
+
+
+@pytest.mark.parametrize('name', ['double_lane_change', 'brake_in_curve'])
+def test_held_out_manoeuvres_do_not_depend_on_the_sample_rate(name):
+    # the vehicle model is discretised exactly per interval: the same motion at 400 Hz, sampled
+    # at the 100 Hz instants (the yaw command's own sampling leaves an O(dt^2) difference)
+    coarse = make_scenario(name, 100.0, 20.0)
+    fine = make_scenario(name, 400.0, 20.0)
+    for a, b in ((coarse.specific_force, fine.specific_force[::4]),
+                 (coarse.angular_velocity, fine.angular_velocity[::4])):
+        assert_allclose(a, b, rtol=0, atol=1e-3 * np.max(np.abs(b - b[0])))

@@ -277,6 +277,7 @@ def lane_offset_yaw_rate(t, start_s, duration_s, offset_m, speed_m_s):
 
 
 def double_lane_change(rate_hz=100.0, duration_s=20.0):
+    """Held out: double lane change at 30 m/s, 3.5 m out and back (module docstring)."""
     t = _time(rate_hz, duration_s)
     speed = 30.0
     r = (lane_offset_yaw_rate(t, 3.0, 2.0, 3.5, speed)
@@ -297,6 +298,7 @@ _CURVE_BRAKE_START_S = 9.0
 
 
 def brake_in_curve(rate_hz=100.0, duration_s=20.0):
+    """Held out: braking from 20 to 5 m/s on a 100 m curve (module docstring)."""
     from washout_ros.core.vehicle import VehicleModel
     t = _time(rate_hz, duration_s)
     v0, radius = _CURVE_SPEED_M_S, _CURVE_RADIUS_M
@@ -323,6 +325,7 @@ def brake_in_curve(rate_hz=100.0, duration_s=20.0):
 
 
 def motorway_rough(rate_hz=100.0, duration_s=20.0):
+    """Held out: 120 km/h cruise, 0.6 m lane drift, rough road (module docstring)."""
     t = _time(rate_hz, duration_s)
     speed = 120.0 / 3.6
     r = (lane_offset_yaw_rate(t, 3.0, 6.0, 0.6, speed)
