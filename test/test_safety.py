@@ -452,11 +452,15 @@ def test_graph_survives_a_fuzzed_stream(ros):
         if i == 350:
             # clean input until the graph follows again, then the publisher goes away for
             # longer than the timeout and comes back
+            # (the deadline only guards against a hang: each sample is spun until the filter
+            # took it, so a loaded machine takes longer but does not lose samples)
             stamp = max(s for s, *_ in stream[:i + 1]) + 10**9
-            deadline = time.monotonic() + 3.0
+            deadline = time.monotonic() + 60.0
             while ik.state != FOLLOW and time.monotonic() < deadline:
                 stamp += 1_000_000
+                before = taken()
                 pub.publish(_imu(stamp, [0.5, 0.0, G], [0.0, 0.0, 0.0]))
+                ros.spin_until(lambda: taken() > before, 0.05)
                 ros.spin_until(lambda: False, 0.001)
             assert ik.state == FOLLOW
             ros.helper.destroy_publisher(pub)
