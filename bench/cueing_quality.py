@@ -70,7 +70,8 @@ def row(res, name):
     return {'mse_f': fid.mse_specific_force, 'still_f': fid.still_mse_specific_force,
             'ratio_f': fid.ratio_specific_force, 'corr_f': fid.correlation_specific_force,
             'mse_w': fid.mse_angular_velocity, 'still_w': fid.still_mse_angular_velocity,
-            'corr_w': fid.correlation_angular_velocity, 'delay_ms': 1e3 * fid.delay_specific_force_s,
+            'corr_w': fid.correlation_angular_velocity,
+            'delay_ms': 1e3 * fid.delay_specific_force_s,
             'false': 100 * fid.false_cue_share_specific_force,
             'limited': 100 * res.limited_share, 'usage': res.mean_actuator_usage_m,
             'tilt_deg_s': float(np.degrees(tilt_rate))}

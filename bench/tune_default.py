@@ -13,8 +13,11 @@ training cases, plus ``0.5 max(excess_w, 0)``, the worst angular-velocity MSE in
 standing platform's in units of ``(3 deg/s)^2`` (tilt coordination is felt as rotation; a ratio
 would blow up on a manoeuvre with almost no rotation of its own)
 and ``20 max(limited - 0.02, 0)`` per case for the share of samples the limits cut (the cueing,
-not the limiter, must manage the workspace). The tilt rate is bounded by the box at
-``--max-tilt-rate-deg-s`` (default 4: Groen & Bles 2004 found tilts up to about 3 deg/s go
+not the limiter, must manage the workspace), the same for the *design envelope*
+(:func:`envelope`: 4 m/s^2 sustained for 6 s on x, on y and on both, the braking and cornering a
+washout must ride out inside the workspace; without it the tuning lets a sustained curve run the
+platform into its limits, as a first run showed on the held-out ``brake_in_curve``). The tilt
+rate is bounded by the box at ``--max-tilt-rate-deg-s`` (default 4: Groen & Bles 2004 found tilts up to about 3 deg/s go
 unnoticed; the paper's ref. 16, Dagdelen et al. 2009, uses 5).
 
 Prints the best parameters as a ``ros__parameters`` fragment and the per-case ratios. Run:
@@ -51,6 +54,8 @@ SPACE = [
     ('tilt_scale', 0, 0.0, 1.0), ('tilt_scale', 1, 0.0, 1.0),
     ('tilt_cutoff_rad_s', 0, 0.3, 8.0), ('tilt_cutoff_rad_s', 1, 0.3, 8.0),
     ('tilt_max_rate_rad_s', 0, 1.0 * DEG, None), ('tilt_max_rate_rad_s', 1, 1.0 * DEG, None),
+    ('tilt_max_angle_rad', 0, 5.0 * DEG, 20.0 * DEG),
+    ('tilt_max_angle_rad', 1, 5.0 * DEG, 20.0 * DEG),
     ('tilt_max_acceleration_rad_s2', 0, 2.0 * DEG, 40.0 * DEG),
     ('tilt_max_acceleration_rad_s2', 1, 2.0 * DEG, 40.0 * DEG),
     ('rotation_scale', 0, 0.0, 1.0), ('rotation_scale', 1, 0.0, 1.0),
@@ -70,6 +75,21 @@ def params_from(base, x):
             arr[axis] = value
         changes[name] = arr
     return base.replace(**changes)
+
+
+def envelope(rate_hz=100.0):
+    """The design envelope: sustained specific force on each horizontal axis and on both at
+    once (4 m/s^2, braking or cornering hard for 6 s), the manoeuvres a classical washout must
+    ride out inside the workspace. A design check, not a manoeuvre to reproduce."""
+    t = np.arange(int(30.0 * rate_hz) + 1) / rate_hz
+    f = np.zeros((t.size, 3))
+    f[:, 2] = 9.80665
+    f[(t >= 1.0) & (t < 7.0), 0] = -4.0
+    f[(t >= 10.0) & (t < 16.0), 1] = 4.0
+    both = (t >= 19.0) & (t < 25.0)
+    f[both, 0] = -4.0
+    f[both, 1] = -4.0
+    return t, f, np.zeros((t.size, 3))
 
 
 def cases(names, rate_hz=100.0):
@@ -98,10 +118,17 @@ def evaluate(params, the_cases):
     return np.array(rows)
 
 
-def objective(rows):
+def envelope_limited(params, config):
+    t, f, w = envelope()
+    res = simulate(dataclasses.replace(config, washout=params), t, f, w)
+    return res.limited_share
+
+
+def objective(rows, limited_envelope=0.0):
     rf, lim, excess_w = rows[:, 0], rows[:, 2], rows[:, 5]
     return (rf.max() + 0.5 * rf.mean() + 0.5 * max(excess_w.max(), 0.0)
-            + 20.0 * np.maximum(lim - 0.02, 0.0).sum())
+            + 20.0 * np.maximum(lim - 0.02, 0.0).sum()
+            + 20.0 * max(limited_envelope - 0.02, 0.0))
 
 
 def main(argv=None):
@@ -117,8 +144,14 @@ def main(argv=None):
     the_cases = cases(TRAIN)
     t0 = time.perf_counter()
 
+    config = the_cases[0][1]
+
     def fitness(X):
-        return np.array([objective(evaluate(params_from(base, x), the_cases)) for x in X])
+        out = []
+        for x in X:
+            p = params_from(base, x)
+            out.append(objective(evaluate(p, the_cases), envelope_limited(p, config)))
+        return np.array(out)
 
     def progress(it, x, f):
         print(f'  iteration {it}: best {f:.4f} ({time.perf_counter() - t0:.0f} s)', flush=True)
@@ -134,6 +167,7 @@ def main(argv=None):
     on_box = [f'{name}[{axis}]' for (name, axis, _, _), v, lo, hi in
               zip(SPACE, res.x, lower, upper) if min(v - lo, hi - v) < 1e-3 * (hi - lo)]
     print('on the box:', ', '.join(on_box) or 'none')
+    print(f'design envelope: limits cut {100 * envelope_limited(best, config):.1f} % of samples')
     for f in dataclasses.fields(best):
         v = getattr(best, f.name)
         if isinstance(v, np.ndarray):

@@ -91,12 +91,13 @@ def test_band_limited_derivatives_read_a_smooth_signal_right_at_any_rate(rate):
     t = np.arange(0.0, 20.0, 1.0 / rate)
     wf = np.pi
     u = np.sin(wf * t)
-    second = simulator_head_motion_system(1, cutoff)   # outputs: s^2/(tau s+1)^2 ..., s/(.)
+    # outputs: s^2/(tau s+1)^2 (3), s/(.) (3), 1/(.)^2 (3)
+    second = simulator_head_motion_system(1, cutoff)
     y = StateSpaceFilter(second).run(np.full(t.size, int(round(1e9 / rate))),
-                                     np.column_stack([u, u, u, u, u, u]))
+                                     np.column_stack([u] * 9))
     late = t > 5.0
-    for col, order in ((0, 2), (3, 1)):
-        h = (1j * wf) ** order / (1j * wf * tau + 1) ** order
+    for col, order, lag in ((0, 2, 2), (3, 1, 1), (6, 0, 2)):
+        h = (1j * wf) ** order / (1j * wf * tau + 1) ** lag
         expected = np.abs(h) * np.sin(wf * t + np.angle(h))
         assert_allclose(y[late, col], expected[late], atol=3e-3 * np.abs(h))
 
