@@ -17,8 +17,8 @@ not the limiter, must manage the workspace), the same for the *design envelope*
 (:func:`envelope`: 4 m/s^2 sustained for 6 s on x, on y and on both, the braking and cornering a
 washout must ride out inside the workspace; without it the tuning lets a sustained curve run the
 platform into its limits, as a first run showed on the held-out ``brake_in_curve``). The tilt
-rate is bounded by the box at ``--max-tilt-rate-deg-s`` (default 4: Groen & Bles 2004 found tilts up to about 3 deg/s go
-unnoticed; the paper's ref. 16, Dagdelen et al. 2009, uses 5).
+rate is bounded by the box at ``--max-tilt-rate-deg-s`` (default 4: Groen & Bles 2004 found
+tilts up to about 3 deg/s go unnoticed; the paper's ref. 16, Dagdelen et al. 2009, uses 5).
 
 Prints the best parameters as a ``ros__parameters`` fragment and the per-case ratios. Run:
 ``python bench/tune_default.py [--evals 1500] [--seed 0]`` (several minutes on 2 cores).
