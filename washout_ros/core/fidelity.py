@@ -77,6 +77,7 @@ class Fidelity:
     delay_specific_force_s, delay_angular_velocity_s : the same, three axes combined
     false_cue_share : (6,) share of time with a false cue per column
     false_cue_share_specific_force, false_cue_share_angular_velocity : any of the three axes
+    max_lag_s : the delay search's range; a delay at it means "at least that"
     """
 
     mse: np.ndarray
@@ -96,6 +97,7 @@ class Fidelity:
     false_cue_share: np.ndarray = None
     false_cue_share_specific_force: float = float('nan')
     false_cue_share_angular_velocity: float = float('nan')
+    max_lag_s: float = float('inf')
 
     @property
     def ratio_specific_force(self):
@@ -129,6 +131,7 @@ class Fidelity:
             'false_cue_share': plain(self.false_cue_share),
             'false_cue_share_specific_force': self.false_cue_share_specific_force,
             'false_cue_share_angular_velocity': self.false_cue_share_angular_velocity,
+            'delay_search_s': self.max_lag_s,
             'duration_s': self.duration_s, 'samples': self.samples,
         }
 
@@ -138,11 +141,16 @@ def describe(name, fid):
     return (f'{name}: specific force MSE {fid.mse_specific_force:.4g} (m/s^2)^2 vs '
             f'{fid.still_mse_specific_force:.4g} standing still (ratio '
             f'{fid.ratio_specific_force:.3f}), corr {fid.correlation_specific_force:+.3f}, '
-            f'delay {fid.delay_specific_force_s * 1e3:+.0f} ms, false cues '
+            f'delay {_delay_text(fid.delay_specific_force_s, fid.max_lag_s)}, false cues '
             f'{100 * fid.false_cue_share_specific_force:.1f} %; angular velocity MSE '
             f'{fid.mse_angular_velocity:.3g} (rad/s)^2 vs {fid.still_mse_angular_velocity:.3g} '
             f'(ratio {fid.ratio_angular_velocity:.3g}), corr '
             f'{fid.correlation_angular_velocity:+.3f}')
+
+
+def _delay_text(delay_s, bound_s):
+    at_bound = abs(delay_s) >= bound_s * (1 - 1e-9)
+    return f'{"at least " if at_bound else ""}{delay_s * 1e3:+.0f} ms'
 
 
 def warnings_for(fidelity, limited_share=None):
@@ -302,10 +310,13 @@ class FidelityAccumulator:
         combined = [float(_corr(cov[s].sum(), var_a[s].sum(), var_b[s].sum()))
                     for s in (slice(0, 3), slice(3, 6))]
         delay, delay_combined = self._delays()
+        delay_bound = (self.max_lag * self.duration_s / max(self.n - 1, 1)
+                       if self.max_lag else self.max_lag_s)
         return Fidelity(mse, corr, float(mse[:3].sum()), float(mse[3:].sum()), combined[0],
                         combined[1], dur, self.n, still, float(still[:3].sum()),
                         float(still[3:].sum()), delay, delay_combined[0], delay_combined[1],
-                        false, float(false_any[0]), float(false_any[1]))
+                        false, float(false_any[0]), float(false_any[1]),
+                        float(delay_bound))
 
 
 def _pair_sums(a, b, max_lag):
