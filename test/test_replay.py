@@ -173,6 +173,33 @@ def test_outputs_metrics_and_plots(bag, tmp_path):
     assert fid['mse'][0] == pytest.approx(np.mean((vx - sx) ** 2), rel=0.02)
     assert fid['correlation'][0] == pytest.approx(np.corrcoef(vx, sx)[0, 1], abs=0.02)
     assert 0 <= doc['limit_cuts']['limited_fraction'] <= 1
+    # beside the platform standing still: the vehicle's own perceived deviation from 1 g
+    still_x = np.mean(vx[1:] ** 2)
+    assert fid['still']['mse'][0] == pytest.approx(still_x, rel=0.02)
+    assert fid['ratio_to_still_specific_force'] == pytest.approx(
+        fid['mse_specific_force'] / fid['still']['mse_specific_force'], rel=1e-12)
+
+
+def test_summary_warns_when_worse_than_standing_still(tmp_path, capsys):
+    # the rotation channel alone at 2.5 times the vehicle's rocking: every cue (2.5 - 1)^2 of
+    # the vehicle's own perceived deviation in error, over twice what standing still gets
+    path = tmp_path / 'hull_rocking'
+    write_scenario_bag(str(path), 'hull_rocking', 100.0, 10.0)
+    params = tmp_path / 'overdone.yaml'
+    params.write_text('/**:\n  ros__parameters:\n    translation:\n      scale: [0.0, 0.0, 0.0]\n'
+                      '    tilt:\n      scale: [0.0, 0.0]\n    rotation:\n'
+                      '      scale: [2.5, 2.5, 2.5]\n      cutoff_rad_s: [0.2, 0.2, 0.2]\n')
+    assert main([str(path), '--out', str(tmp_path / 'out'), '--params-file',
+                 cfg.default_config_path(), '--params-file', str(params)]) == 0
+    out, err = capsys.readouterr()
+    doc = json.loads((tmp_path / 'out' / 'metrics.json').read_text())
+    assert doc['fidelity']['driver']['ratio_to_still_specific_force'] > 2.0
+    assert 'standing still (ratio' in out
+    assert 'WORSE THAN STANDING STILL: driver' in err
+    assert any('WORSE THAN STANDING STILL' in w for w in doc['warnings'])
+    # and a sane cueing of the same bag says nothing of the kind
+    assert main([str(path), '--out', str(tmp_path / 'sane')]) == 0
+    assert 'WORSE THAN STANDING STILL' not in capsys.readouterr().err
 
 
 def test_washout_position_option_and_layered_params_files(bag, tmp_path):

@@ -6,17 +6,20 @@ frame, REP-103, ``f = [0, 0, +g]`` at rest):
 1. angular acceleration by the band-limited derivative of ``w``
    (:func:`washout_ros.core.transfer.derivative_system`);
 2. transfer to the washout position ``r_w`` (eq. 5, :func:`washout_ros.core.transfer.transfer`);
-3. translation: the scaled specific force, with ``g`` removed from ``z``, through the third-order
-   high-pass of eq. 1, :math:`\\frac{s^2}{s^2 + 2\\zeta\\omega_n s + \\omega_n^2}\\cdot
+3. translation: the scaled specific force in the cabin's attitude with ``g`` removed (*Gravity*
+   below), through the third-order high-pass of eq. 1, :math:`\\frac{s^2}{s^2 + 2\\zeta\\omega_n s + \\omega_n^2}\\cdot
    \\frac{s}{s + \\omega_b}`, and integrated twice. The three steps are one strictly proper
    system, :math:`\\frac{s}{(s^2 + 2\\zeta\\omega_n s + \\omega_n^2)(s + \\omega_b)}` from
    specific force to displacement, realised with displacement, velocity and the high-passed
    acceleration as outputs, so there is no separate (drifting) integrator;
-4. tilt coordination: the scaled ``f_x, f_y`` through the second-order low-pass of eq. 2, turned
-   into the tilt whose gravity component reproduces them (eq. 3, see *Signs* below), clipped to
-   ``tilt_max_angle_rad`` and rate-limited to ``tilt_max_rate_rad_s`` (default 3 deg/s, under the
-   rotation perception threshold, Groen & Bles 2004; the paper quotes 5 deg/s from Dagdelen et
-   al. 2009);
+4. tilt coordination: ``f_x, f_y`` scaled by the tilt's own gain (``tilt_scale``) through the
+   second-order low-pass of eq. 2, turned into the tilt whose gravity component reproduces them
+   (eq. 3, see *Signs* below), clipped to ``tilt_max_angle_rad``, its rate limited to
+   ``tilt_max_rate_rad_s`` (under the rotation perception threshold, about 3 deg/s, Groen &
+   Bles 2004; the paper quotes 5 deg/s from Dagdelen et al. 2009) and its angular acceleration
+   to ``tilt_max_acceleration_rad_s2``: the rate toward the target is at most the one it can
+   still brake from within the remaining angle, ``sqrt(2 a |e|)``, and changes by at most
+   ``a h`` per sample, so a reversal takes ``2 rate / a`` instead of one sample;
 5. rotation: the scaled angular velocity through the second-order high-pass of eq. 4 and
    integrated, again one system :math:`\\frac{s}{s^2 + 2\\zeta\\omega_n s + \\omega_n^2}`.
 
@@ -26,6 +29,18 @@ translation from step 3, ``roll = roll_hp + roll_tilt``, ``pitch = pitch_hp + pi
 
 Decisions where the paper is loose
 ----------------------------------
+Gravity
+    ``gravity_mode 'reid_nahon'`` (default): the translational channel takes
+    ``R(roll, pitch, yaw) f_w - [0, 0, g]``, the specific force at the washout position in the
+    cabin's commanded attitude of this sample (rotation channel plus tilt), less gravity, as in
+    Reid & Nahon (1985, UTIAS Report 296). Whatever gravity component the cabin's attitude
+    already renders is then not cued again as translation: a vehicle resting tilted is rendered
+    by the tilt alone. ``'paper'``: the body-frame ``f_w`` with ``g`` removed from ``z``
+    (eqs. 1-4 as printed); linear in ``r_w``, but it cues the vehicle's own attitude twice.
+Pivot
+    ``pivot_mode 'washout_point'`` (default): the cabin moves about the washout point (see the
+    class notes). ``'paper'``: the literal step 5, the platform rotates about its own centre
+    whatever the washout position; the motion at ``r_w`` still drives the filters.
 Signs
     Tilt signs come from physics, not from the paper's eq. 3 (whose frame is not given): with
     REP-103 axes and ``R = Rz(yaw) Ry(pitch) Rx(roll)``, a tilted occupant at rest feels
