@@ -10,8 +10,9 @@ frame, REP-103, ``f = [0, 0, +g]`` at rest):
    below), through the third-order high-pass of eq. 1,
    :math:`\\frac{s^2}{s^2 + 2\\zeta\\omega_n s + \\omega_n^2}\\cdot\\frac{s}{s + \\omega_b}`,
    and integrated twice. The three steps are one strictly proper system,
-   :math:`\\frac{s}{(s^2 + 2\\zeta\\omega_n s + \\omega_n^2)(s + \\omega_b)}` from specific force to displacement, realised with displacement, velocity and the high-passed
-   acceleration as outputs, so there is no separate (drifting) integrator;
+   :math:`\\frac{s}{(s^2 + 2\\zeta\\omega_n s + \\omega_n^2)(s + \\omega_b)}` from specific force
+   to displacement, realised with displacement, velocity and the high-passed acceleration as
+   outputs, so there is no separate (drifting) integrator;
 4. tilt coordination: ``f_x, f_y`` scaled by the tilt's own gain (``tilt_scale``) through the
    second-order low-pass of eq. 2, turned into the tilt whose gravity component reproduces them
    (eq. 3, see *Signs* below), clipped to ``tilt_max_angle_rad``, its rate limited to
