@@ -14,9 +14,10 @@ standing platform's in units of ``(3 deg/s)^2`` (tilt coordination is felt as ro
 would blow up on a manoeuvre with almost no rotation of its own)
 and ``20 max(limited - 0.02, 0)`` per case for the share of samples the limits cut (the cueing,
 not the limiter, must manage the workspace), the same for the *design envelope*
-(:func:`envelope`: 4 m/s^2 sustained for 6 s on x, on y and on both, the braking and cornering a
-washout must ride out inside the workspace; without it the tuning lets a sustained curve run the
-platform into its limits, as a first run showed on the held-out ``brake_in_curve``). The tilt
+(:func:`envelope`: hard braking, then steady cornering with its yaw rate, the sustained
+manoeuvres a washout must ride out inside the workspace; without it the tuning lets a sustained
+curve run the platform into its limits, as a first run showed on the held-out
+``brake_in_curve``: the tuning set has no sustained lateral force or yaw rate). The tilt
 rate is bounded by the box at ``--max-tilt-rate-deg-s`` (default 4: Groen & Bles 2004 found
 tilts up to about 3 deg/s go unnoticed; the paper's ref. 16, Dagdelen et al. 2009, uses 5).
 
@@ -78,18 +79,23 @@ def params_from(base, x):
 
 
 def envelope(rate_hz=100.0):
-    """The design envelope: sustained specific force on each horizontal axis and on both at
-    once (4 m/s^2, braking or cornering hard for 6 s), the manoeuvres a classical washout must
-    ride out inside the workspace. A design check, not a manoeuvre to reproduce."""
+    """The design envelope, the sustained manoeuvres a classical washout must ride out inside
+    the workspace: braking at 5 m/s^2 for 6 s, then steady cornering (ISO 4138: 20 m/s on a
+    100 m radius, 4 m/s^2 lateral and a 0.2 rad/s yaw rate) for 8 s, each eased in and out over
+    1 s. A design check, not a manoeuvre to reproduce."""
     t = np.arange(int(30.0 * rate_hz) + 1) / rate_hz
+
+    def hold(start, end):
+        ramp = np.clip(np.minimum(t - start, end - t), 0.0, 1.0)
+        return 0.5 * (1.0 - np.cos(np.pi * ramp))
     f = np.zeros((t.size, 3))
+    w = np.zeros((t.size, 3))
     f[:, 2] = 9.80665
-    f[(t >= 1.0) & (t < 7.0), 0] = -4.0
-    f[(t >= 10.0) & (t < 16.0), 1] = 4.0
-    both = (t >= 19.0) & (t < 25.0)
-    f[both, 0] = -4.0
-    f[both, 1] = -4.0
-    return t, f, np.zeros((t.size, 3))
+    f[:, 0] = -5.0 * hold(1.0, 8.0)
+    corner = hold(11.0, 20.0)
+    f[:, 1] = 4.0 * corner
+    w[:, 2] = 0.2 * corner
+    return t, f, w
 
 
 def cases(names, rate_hz=100.0):
