@@ -152,7 +152,8 @@ def main(argv=None):
     f1, w1 = np.array([f_rows[3]]), np.array([w_rows[3]])
     out = np.empty((1, 23))
     kernel_args = (*filt._step_designs, _INDEX0, filt._step_dt, f1, w1, filt._r,
-                   filt._r - filt._centre, filt._limits, filt._inertial, filt._states, True, out)
+                   filt._r - filt._centre, filt._limits, filt._soft, filt._inertial,
+                   filt._states, True, out)
     m = 20000
     parts = {
         'washout_kernel call': lambda: washout_kernel(*kernel_args),

@@ -52,6 +52,8 @@ SPACE = [
     ('translation_cutoff_rad_s', 0, 0.3, 6.0), ('translation_cutoff_rad_s', 1, 0.3, 6.0),
     ('translation_cutoff_rad_s', 2, 0.5, 10.0),
     ('translation_break_rad_s', None, 0.05, 1.5),
+    ('translation_limit', 0, 0.3, 6.0), ('translation_limit', 1, 0.3, 6.0),
+    ('translation_limit', 2, 0.3, 6.0),
     ('tilt_scale', 0, 0.0, 1.0), ('tilt_scale', 1, 0.0, 1.0),
     ('tilt_cutoff_rad_s', 0, 0.3, 8.0), ('tilt_cutoff_rad_s', 1, 0.3, 8.0),
     ('tilt_max_rate_rad_s', 0, 1.0 * DEG, None), ('tilt_max_rate_rad_s', 1, 1.0 * DEG, None),
@@ -63,6 +65,8 @@ SPACE = [
     ('rotation_scale', 2, 0.0, 1.0),
     ('rotation_cutoff_rad_s', 0, 0.1, 4.0), ('rotation_cutoff_rad_s', 1, 0.1, 4.0),
     ('rotation_cutoff_rad_s', 2, 0.1, 4.0),
+    ('rotation_limit', 0, 0.02, 1.0), ('rotation_limit', 1, 0.02, 1.0),
+    ('rotation_limit', 2, 0.02, 1.0),
 ]
 
 

@@ -1,7 +1,7 @@
 """Classical washout (eqs. 1-4) against analytic results and scipy.signal.lsim."""
 
 import numpy as np
-from numpy.testing import assert_allclose
+from numpy.testing import assert_allclose, assert_array_equal
 import pytest
 import scipy.signal
 
@@ -368,3 +368,28 @@ def test_modes_are_checked():
         WashoutParameters(gravity_mode='linear')
     with pytest.raises(ConfigError, match='pivot_mode must be one of washout_point, paper'):
         WashoutParameters(pivot_mode='centre')
+
+
+def test_soft_limits_pass_each_input_through_l_tanh_u_over_l():
+    # at the CG and in the paper's gravity form the translational channel sees f itself, so a
+    # limited filter on f equals the unlimited filter on the limited input, exactly
+    s = make_scenario('fig6', 100.0, 20.0)
+    f = s.specific_force.copy()
+    f[:, 1] = 3.0 * np.sin(0.8 * s.t)
+    w = s.angular_velocity.copy()
+    w[:, 2] = 0.3 * np.sin(0.5 * s.t)
+    lim_f, lim_w = np.array([0.7, 1.5, 0.4]), np.array([0.05, 0.02, 0.1])
+    base = WashoutParameters(gravity_mode='paper', tilt_scale=[0.0, 0.0])
+    limited = WashoutFilter(base.replace(translation_limit=lim_f, rotation_limit=lim_w)).run(
+        s.t, f, w)
+    fl = lim_f * np.tanh((f - [0.0, 0.0, G]) / lim_f) + [0.0, 0.0, G]
+    wl = lim_w * np.tanh(w / lim_w)
+    linear_f = WashoutFilter(base).run(s.t, fl, w)
+    linear_w = WashoutFilter(base).run(s.t, f, wl)
+    assert_allclose(limited.pose[:, :3], linear_f.pose[:, :3], rtol=0, atol=1e-12)
+    assert_allclose(limited.pose[:, 3:], linear_w.pose[:, 3:], rtol=0, atol=1e-12)
+    assert np.abs(limited.pose[:, 1]).max() < 0.6 * np.abs(WashoutFilter(base).run(
+        s.t, f, w).pose[:, 1]).max()
+    # no limit is the linear filter itself
+    assert_array_equal(WashoutFilter(base.replace(translation_limit=[0.0] * 3)).run(
+        s.t, f, w).pose, WashoutFilter(base).run(s.t, f, w).pose)

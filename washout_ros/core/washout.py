@@ -38,6 +38,12 @@ Gravity
     already renders is then not cued again as translation: a vehicle resting tilted is rendered
     by the tilt alone. ``'paper'``: the body-frame ``f_w`` with ``g`` removed from ``z``
     (eqs. 1-4 as printed); linear in ``r_w``, but it cues the vehicle's own attitude twice.
+Limiting
+    The classical washout's "scaling and limiting" block (Reid & Nahon 1985; Nahon & Reid 1990
+    use a cubic): each translational and rotational input passes ``L tanh(u / L)`` before its
+    high-pass, unity slope for small cues and at most ``L`` for large sustained ones, so a gain
+    that renders a lane change well does not drive a long curve or a hard braking into the
+    limits. ``L = 0`` switches it off (the default, the paper's linear filter).
 Pivot
     ``pivot_mode 'washout_point'`` (default): the cabin moves about the washout point (see the
     class notes). ``'paper'``: the literal step 5, the platform rotates about its own centre
@@ -78,7 +84,7 @@ from washout_ros.core.transfer import cross3, derivative_system, transfer_point
 __all__ = ['WashoutParameters', 'WashoutFilter', 'WashoutOutput', 'washout_system',
            'check_signals', 'block_intervals', 'step_interval', 'tilt_update', 'rotate_zyx',
            'POSE_NAMES', 'STANDARD_GRAVITY', 'GRAVITY_MODES', 'PIVOT_MODES',
-           'translation_system', 'attitude_system']
+           'translation_system', 'attitude_system', 'soft_limit']
 
 STANDARD_GRAVITY = 9.80665
 POSE_NAMES = ('x', 'y', 'z', 'roll', 'pitch', 'yaw')
@@ -113,6 +119,9 @@ class WashoutParameters:
     tilt_damping_ratio : (2,)
     tilt_max_angle_rad : (2,) tilt-coordination angle limit (pitch, roll), rad
     tilt_max_rate_rad_s : (2,) tilt-coordination rate limit (pitch, roll), rad/s
+    translation_limit : (3,) soft limit of the translational channel's input, m/s^2 per axis:
+        ``L tanh(u / L)`` (0: none); module doc, *Limiting*
+    rotation_limit : (3,) the same for the rotational channel's input, rad/s
     tilt_scale : (2,) gain of the tilt channel on the low-passed specific force x, y
         (dimensionless), independent of ``translation_scale``
     tilt_max_acceleration_rad_s2 : (2,) tilt-coordination angular-acceleration limit (pitch,
@@ -135,6 +144,8 @@ class WashoutParameters:
     tilt_damping_ratio: np.ndarray = _vec(2, 1.0, 1.0)
     tilt_max_angle_rad: np.ndarray = _vec(2, 0.2618, 0.2618)
     tilt_max_rate_rad_s: np.ndarray = _vec(2, 0.05236, 0.05236)
+    translation_limit: np.ndarray = _vec(3, 0.0, 0.0, 0.0)
+    rotation_limit: np.ndarray = _vec(3, 0.0, 0.0, 0.0)
     tilt_scale: np.ndarray = _vec(2, 0.6, 0.6)
     tilt_max_acceleration_rad_s2: np.ndarray = _vec(2, 0.1745, 0.1745)
     rotation_scale: np.ndarray = _vec(3, 0.6, 0.6, 0.6)
@@ -179,6 +190,12 @@ class WashoutParameters:
             if scale and np.any(arr < 0.0):
                 raise ConfigError(f'{f.name} must be >= 0 (0 switches the axis off), '
                                   f'got {arr.tolist()}')
+            if f.name.endswith('_limit'):
+                if np.any(arr < 0.0):
+                    raise ConfigError(f'{f.name} must be >= 0 (0: no limit), got {arr.tolist()}')
+                arr.setflags(write=False)
+                object.__setattr__(self, f.name, arr)
+                continue
             if not scale and np.any(arr <= 0.0):
                 raise ConfigError(f'{f.name} must be > 0 on every axis, got {arr.tolist()}')
             arr.setflags(write=False)
@@ -319,6 +336,14 @@ def tilt_update(lp_x, lp_y, gravity, tilt_max, tilt_rate_max, tilt_acc_max, h, t
 
 
 @numba.njit(cache=True, inline='always')
+def soft_limit(u, limit):
+    """``limit tanh(u / limit)``: unity slope at 0, never beyond ``limit``; ``limit`` 0: ``u``."""
+    if limit > 0.0:
+        return limit * math.tanh(u / limit)
+    return u
+
+
+@numba.njit(cache=True, inline='always')
 def rotate_zyx(roll, pitch, yaw, v):
     """``Rz(yaw) Ry(pitch) Rx(roll) v`` for a 3-vector ``v``, as three scalars."""
     cr, sr = np.cos(roll), np.sin(roll)
@@ -331,12 +356,13 @@ def rotate_zyx(roll, pitch, yaw, v):
 
 @numba.njit(cache=True)
 def washout_kernel(deriv, att, trans, index, dt_s, specific_force, angular_velocity, r, offset,
-                   limits, inertial, states, primed, out):
+                   limits, soft, inertial, states, primed, out):
     """The whole washout for a block of samples (state updated in place); see module doc.
 
     ``deriv``, ``att``, ``trans``: the discrete derivative, attitude and translation systems
     as ``(Phi, P, Q, C, D)`` stacks (``index`` picks the interval per sample). ``limits``:
     gravity, then tilt max angle (2), rate (2), acceleration (2), all (pitch, roll).
+    ``soft``: the soft input limits, translation (3) then rotation (3), 0 for none.
     ``inertial``: the translational channel takes the specific force in the cabin's inertial
     frame (``gravity_mode 'reid_nahon'``). ``states``: derivative x and u, attitude x and u,
     translation x and u, tilt [roll, pitch] and its rate. ``out`` (N, 23) receives pose (6),
@@ -361,9 +387,8 @@ def washout_kernel(deriv, att, trans, index, dt_s, specific_force, angular_veloc
         transfer_point(specific_force[k], angular_velocity[k], dw, r, fw)
         ua[0] = fw[0]
         ua[1] = fw[1]
-        ua[2] = angular_velocity[k, 0]
-        ua[3] = angular_velocity[k, 1]
-        ua[4] = angular_velocity[k, 2]
+        for i in range(3):
+            ua[2 + i] = soft_limit(angular_velocity[k, i], soft[3 + i])
         foh_sample(att[0][j], att[1][j], att[2][j], att[3], att[4], a_x, a_u, ua, ya, propagate)
         # tilt whose gravity component equals the low-passed specific force (module doc)
         h = dt_s[k] if propagate else 0.0
@@ -383,6 +408,8 @@ def washout_kernel(deriv, att, trans, index, dt_s, specific_force, angular_veloc
         else:
             ut[0], ut[1], ut[2] = fw[0], fw[1], fw[2]
         ut[2] -= gravity
+        for i in range(3):
+            ut[i] = soft_limit(ut[i], soft[i])
         foh_sample(trans[0][j], trans[1][j], trans[2][j], trans[3], trans[4], t_x, t_u, ut, yt,
                    propagate)
         for i in range(3):
@@ -581,6 +608,7 @@ class WashoutFilter:
         self._limits = np.concatenate([[p.gravity_m_s2], p.tilt_max_angle_rad,
                                        p.tilt_max_rate_rad_s, p.tilt_max_acceleration_rad_s2])
         self._inertial = p.gravity_mode == 'reid_nahon'
+        self._soft = np.concatenate([p.translation_limit, p.rotation_limit])
         self._last_dt_ns = None
 
     def set_params(self, params):
@@ -610,9 +638,11 @@ class WashoutFilter:
         d_x[:] = self._deriv.steady_state(w0)
         fw = np.empty(3)
         transfer_point(f0, w0, np.zeros(3), self._r, fw)
-        a_x[:] = self._att.steady_state(np.concatenate([fw[:2], w0]))
+        soft = [soft_limit(float(u), float(lim)) for u, lim in
+                zip(np.concatenate([fw - [0.0, 0.0, self.params.gravity_m_s2], w0]), self._soft)]
+        a_x[:] = self._att.steady_state(np.concatenate([fw[:2], soft[3:]]))
         a_x[:4] = 0.0   # the two tilt low-pass blocks come first
-        t_x[:] = self._trans.steady_state(fw - [0.0, 0.0, self.params.gravity_m_s2])
+        t_x[:] = self._trans.steady_state(np.array(soft[:3]))
         tilt[:] = 0.0
         tilt_rate[:] = 0.0
 
@@ -623,7 +653,7 @@ class WashoutFilter:
     def _kernel(self, designs, index, dt_s, f, w, out):
         offset = self._r - self._centre if self.params.pivot_mode == 'washout_point' else \
             np.zeros(3)
-        washout_kernel(*designs, index, dt_s, f, w, self._r, offset, self._limits,
+        washout_kernel(*designs, index, dt_s, f, w, self._r, offset, self._limits, self._soft,
                        self._inertial, self._states, self._primed, out)
 
     def run(self, t, specific_force, angular_velocity):

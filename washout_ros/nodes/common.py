@@ -284,6 +284,10 @@ _WASHOUT_DOC = {
                            0.0, 1.5),
     'tilt.max_rate_rad_s': ('tilt-coordination rate limit [pitch, roll], rad/s (keep it below '
                             'the rotation perception threshold, about 3 deg/s)', 0.0, 2.0),
+    'translation.limit_m_s2': ('soft limit L tanh(u/L) of the translational input per axis, '
+                               'm/s^2 (0: none)', 0.0, 100.0),
+    'rotation.limit_rad_s': ('soft limit L tanh(u/L) of the rotational input per axis, rad/s '
+                             '(0: none)', 0.0, 20.0),
     'tilt.scale': ('gain of the tilt channel on the low-passed specific force [x, y], '
                    'dimensionless, independent of translation.scale', 0.0, 2.0),
     'tilt.max_acceleration_rad_s2': ('tilt-coordination angular-acceleration limit [pitch, '
