@@ -74,7 +74,7 @@ import numpy as np
 from washout_ros.core import config as cfg
 from washout_ros.core.chain import simulate
 from washout_ros.core.errors import ConfigError, InputError
-from washout_ros.core.lti import DiscretizationCache, ss_run
+from washout_ros.core.lti import ContinuousSystem, DiscretizationCache, ss_run
 from washout_ros.core.perception import simulator_head_motion_system
 from washout_ros.core.platform import (
     _fill_rotation,
@@ -87,10 +87,12 @@ from washout_ros.core.platform import (
 from washout_ros.core.transfer import transfer_matrices
 from washout_ros.core.vestibular import VestibularModel
 from washout_ros.core.washout import (
+    attitude_system,
     block_intervals,
     check_signals,
+    rotate_zyx,
     tilt_update,
-    washout_system,
+    translation_system,
 )
 
 __all__ = ['FitnessSettings', 'fitness_settings', 'load_fitness_settings', 'WashoutFitness',
@@ -99,9 +101,11 @@ __all__ = ['FitnessSettings', 'fitness_settings', 'load_fitness_settings', 'Wash
 MODES = ('single', 'multi')
 AGGREGATES = ('sum', 'worst')
 
-# Rows of the linear washout outputs kept per sample: displacement x, y, z, low-passed
-# specific force x, y, high-pass angles roll, pitch, yaw (outputs of ``washout_system``).
-_LIN_ROWS = np.array([0, 1, 2, 9, 10, 11, 12, 13])
+# Rows of the linear washout outputs kept per sample: the translational channel's
+# displacement x, y, z (gravity_mode 'paper') or its input, the transferred specific force
+# (``'reid_nahon'``); the attitude channel's low-passed specific force x, y and high-pass angles
+# roll, pitch, yaw (outputs 0-4 of ``washout.attitude_system``).
+_LIN_ROWS = ('x', 'y', 'z', 'lp_x', 'lp_y', 'roll', 'pitch', 'yaw')
 # Per head metrics returned by the kernel: mse_f, mse_w, corr_f.
 _N_HEAD = 3
 
@@ -337,25 +341,41 @@ def _block_ss(b, u, x):
 
 # error_model='numpy': no zero-division checks in the hot loop (every interval is > 0 here).
 @numba.njit(cache=True, error_model='numpy')
-def _particles(X, centre, lin, dt_s, gravity, tilt_max, tilt_rate_max, joints, limits, neutral,
-               hb, heads, h_ss, vb, oto_ss, veh_f, veh_w, veh_stats, weights_dt, angular, out):
+def _particles(X, centre, wo, tb, dt_s, joints, limits, neutral, hb, heads, h_ss, vb, oto_ss,
+               veh_f, veh_w, veh_stats, weights_dt, angular, out):
     """Metrics of washout positions ``X`` (P, 3) on one trajectory, in lockstep; ``out``
     (P, 13 + 3 H) receives them.
 
-    One pass over the samples, nothing stored per sample. Per sample and particle (scalar): the
-    commanded pose from the linear responses ``lin`` (N, 8, 4) (per sample the eight kept
-    outputs, ``_LIN_ROWS``, at ``r = 0`` and per unit of ``r_x, r_y, r_z``) with the tilt and
-    reference-point arithmetic of ``washout.washout_kernel``, and the steps of
-    ``platform.limit_run``; the sines and cosines of the commanded angles serve the shift, the
-    kinematics and (when the limits did not cut) the head motion. Then for all particles at
-    once (vectorised over particles): the simulator head motion of
-    ``perception.head_motion_kernel`` (``hb``: its block system), each head's vestibular model
-    (``vb``) and the metrics.
+    One pass over the samples, nothing stored per sample. ``wo`` is the washout's part:
+    ``(lin, tilt_limits, inertial, pivot_shift, t_init)`` and ``tb``. ``lin`` (N, 8, 4): per sample
+    the eight linear washout outputs (``_LIN_ROWS``) at ``r = 0`` and per unit of ``r_x, r_y,
+    r_z``: rows 0-2 the displacement (``gravity_mode 'paper'``) or the transferred specific
+    force (``inertial``, ``'reid_nahon'``), rows 3-7 the attitude channel's low-passed specific
+    force x, y and high-pass angles. ``tilt_limits``: the filter's gravity, tilt max angle,
+    rate and acceleration (``WashoutFilter._limits``). ``pivot_shift``: the cabin moves about
+    the washout point (``pivot_mode 'washout_point'``). ``tb``: the translational channel's
+    block system (displacement outputs), run per particle when ``inertial``, from the state
+    ``t_init[:, 0] + t_init[:, 1:] @ r`` (its steady state at the first sample, as
+    ``WashoutFilter._initialise``).
 
-    ``out``: usage (mean sum |l - l_neutral|), 12 worst normalised length margins of the
-    commanded poses (min side legs 1-6, max side legs 1-6), then per head mse_f, mse_w, corr_f.
-    Without ``angular``, ``hb`` and ``vb`` hold only the specific-force blocks and mse_w is NaN.
+    Per sample, first per particle (scalar): the attitude from ``lin`` and
+    ``washout.tilt_update`` (per-particle tilt and tilt rate), its rotation and, when
+    ``inertial``, the translational input ``washout.rotate_zyx(attitude, f_w) - g e_z``; then
+    the translational channel for all particles at once (vectorised over particles); then per
+    particle the motion-reference-point shift of ``washout.washout_kernel`` and the steps of
+    ``platform.limit_run``. The sines and cosines of the commanded angles serve the shift, the
+    kinematics and (when the limits did not cut) the head motion. Then for all particles at
+    once: the simulator head motion of ``perception.head_motion_kernel`` (``hb``: its block
+    system), each head's vestibular model (``vb``) and the metrics.
+
+    ``out``: usage (mean sum |l - l_neutral| of the limited lengths), 12 worst normalised length
+    margins of the commanded poses (min side legs 1-6, max side legs 1-6), then per head mse_f,
+    mse_w, corr_f. Without ``angular``, ``hb`` and ``vb`` hold only the specific-force blocks
+    and mse_w is NaN.
     """
+    lin, tilt_limits, inertial, pivot_shift, t_init = wo
+    gravity = tilt_limits[0]
+    tilt_max, tilt_rate_max, tilt_acc_max = tilt_limits[1:3], tilt_limits[3:5], tilt_limits[5:7]
     n_p = X.shape[0]
     n = lin.shape[0]
     n_heads = heads.shape[0]
@@ -363,6 +383,7 @@ def _particles(X, centre, lin, dt_s, gravity, tilt_max, tilt_rate_max, joints, l
     half = 0.5 * (lmax - lmin)
     # per particle, across samples
     tilts = np.zeros((n_p, 2))
+    tilt_rates = np.zeros((n_p, 2))
     states = np.empty((n_p, 12))
     for k in range(n_p):
         for j in range(6):
@@ -371,16 +392,23 @@ def _particles(X, centre, lin, dt_s, gravity, tilt_max, tilt_rate_max, joints, l
     lo = np.full((n_p, 6), np.inf)
     hi = np.full((n_p, 6), -np.inf)
     usage = np.zeros(n_p)
-    # the washout point's offset from the platform centre (motion reference point)
-    offsets = np.empty((n_p, 3))
+    # the washout point's offset from the platform centre (motion reference point; none when
+    # the platform rotates about its own centre, pivot_mode 'paper')
+    offsets = np.zeros((n_p, 3))
     shifted = np.zeros(n_p, dtype=np.bool_)
-    for q in range(n_p):
-        for i in range(3):
-            offsets[q, i] = X[q, i] - centre[i]
-            shifted[q] = shifted[q] or offsets[q, i] != 0.0
+    if pivot_shift:
+        for q in range(n_p):
+            for i in range(3):
+                offsets[q, i] = X[q, i] - centre[i]
+                shifted[q] = shifted[q] or offsets[q, i] != 0.0
+    # translational channel, particles last: input, displacement, block states
+    u_t = np.empty((3, n_p))
+    y_t = np.empty((3, n_p))
+    xs_t = np.empty((tb[0].shape[0], 3, n_p))
+    ups_t = np.zeros((tb[0].shape[0], n_p))
+    x_t = np.empty(t_init.shape[0])
     # scratch of the scalar part
     y8 = np.empty(8)
-    tilt = np.empty(2)
     state = np.empty(12)
     cmd = np.empty(6)
     rot = np.empty((3, 3))
@@ -389,10 +417,12 @@ def _particles(X, centre, lin, dt_s, gravity, tilt_max, tilt_rate_max, joints, l
     lengths = np.empty(6)
     work = np.empty((7, 6))
     row = np.empty(22)
-    # per sample, particles last: head-motion inputs and outputs, rotations, roll/pitch trig
+    # per sample, particles last: head-motion inputs and outputs, commanded angles, rotations,
+    # roll/pitch trig
     m_h = 3 * n_heads + 3
     u_h = np.empty((m_h, n_p))
     y_h = np.empty((m_h, n_p))
+    angles = np.empty((3, n_p))
     rots = np.empty((9, n_p))
     trig = np.empty((4, n_p))
     xs_h = np.empty((hb[0].shape[0], 3, n_p))
@@ -416,25 +446,48 @@ def _particles(X, centre, lin, dt_s, gravity, tilt_max, tilt_rate_max, joints, l
     sum_bb = np.zeros((n_heads, n_p))
     for k in range(n):
         dtk = dt_s[k]
+        # the attitude (washout_kernel's order: attitude channel, tilt, then translation)
         for q in range(n_p):
             r0, r1, r2 = X[q, 0], X[q, 1], X[q, 2]
             for j in range(8):
                 y8[j] = lin[k, j, 0] + lin[k, j, 1] * r0 + lin[k, j, 2] * r1 + lin[k, j, 3] * r2
-            tilt[0] = tilts[q, 0]
-            tilt[1] = tilts[q, 1]
-            tilt_update(y8[3], y8[4], gravity, tilt_max, tilt_rate_max, dtk if k > 0 else 0.0,
-                        tilt)
-            tilts[q, 0] = tilt[0]
-            tilts[q, 1] = tilt[1]
-            cmd[3] = y8[5] + tilt[0]
-            cmd[4] = y8[6] + tilt[1]
-            cmd[5] = y8[7]
-            cr, sr = math.cos(cmd[3]), math.sin(cmd[3])
-            cp, sp = math.cos(cmd[4]), math.sin(cmd[4])
-            cy, sy = math.cos(cmd[5]), math.sin(cmd[5])
+            tilt_update(y8[3], y8[4], gravity, tilt_max, tilt_rate_max, tilt_acc_max,
+                        dtk if k > 0 else 0.0, tilts[q], tilt_rates[q])
+            roll = y8[5] + tilts[q, 0]
+            pitch = y8[6] + tilts[q, 1]
+            yaw = y8[7]
+            angles[0, q], angles[1, q], angles[2, q] = roll, pitch, yaw
+            cr, sr = math.cos(roll), math.sin(roll)
+            cp, sp = math.cos(pitch), math.sin(pitch)
+            cy, sy = math.cos(yaw), math.sin(yaw)
             _fill_rotation(cr, sr, cp, sp, cy, sy, rot)
             for i in range(3):
-                cmd[i] = y8[i]
+                for j in range(3):
+                    rots[3 * i + j, q] = rot[i, j]
+            trig[0, q], trig[1, q], trig[2, q], trig[3, q] = cr, sr, cp, sp
+            if inertial:
+                # Reid & Nahon: the transferred specific force (y8[0:3]) in the cabin's
+                # attitude, less gravity
+                a0, a1, a2 = rotate_zyx(roll, pitch, yaw, y8)
+                u_t[0, q] = a0
+                u_t[1, q] = a1
+                u_t[2, q] = a2 - gravity
+                if k == 0:
+                    for i in range(t_init.shape[0]):
+                        x_t[i] = (t_init[i, 0] + t_init[i, 1] * r0 + t_init[i, 2] * r1
+                                  + t_init[i, 3] * r2)
+                    _bank_state(tb, x_t, xs_t, q)
+            else:
+                y_t[0, q], y_t[1, q], y_t[2, q] = y8[0], y8[1], y8[2]
+        if inertial:
+            _bank_step(tb, tb[8][k], u_t, xs_t, ups_t, k > 0, y_t)
+        for q in range(n_p):
+            for i in range(3):
+                for j in range(3):
+                    rot[i, j] = rots[3 * i + j, q]
+                cmd[3 + i] = angles[i, q]
+            for i in range(3):
+                cmd[i] = y_t[i, q]
                 if shifted[q]:
                     cmd[i] -= (rot[i, 0] * offsets[q, 0] + rot[i, 1] * offsets[q, 1]
                                + rot[i, 2] * offsets[q, 2]) - offsets[q, i]
@@ -447,10 +500,15 @@ def _particles(X, centre, lin, dt_s, gravity, tilt_max, tilt_rate_max, joints, l
                 limit_accept(cmd, lengths, state, row)
             else:
                 limit_cut(joints, limits, cmd, dtk, state, rot, arm, vec, lengths, work, row)
+                # the head moves with the limited pose, not the commanded one
                 cr, sr = math.cos(row[3]), math.sin(row[3])
                 cp, sp = math.cos(row[4]), math.sin(row[4])
                 cy, sy = math.cos(row[5]), math.sin(row[5])
                 _fill_rotation(cr, sr, cp, sp, cy, sy, rot)
+                for i in range(3):
+                    for j in range(3):
+                        rots[3 * i + j, q] = rot[i, j]
+                trig[0, q], trig[1, q], trig[2, q], trig[3, q] = cr, sr, cp, sp
             for j in range(12):
                 states[q, j] = state[j]
             for j in range(6):
@@ -466,10 +524,6 @@ def _particles(X, centre, lin, dt_s, gravity, tilt_max, tilt_rate_max, joints, l
             u_h[3 * n_heads, q] = row[3]
             u_h[3 * n_heads + 1, q] = row[4]
             u_h[3 * n_heads + 2, q] = row[5]
-            for i in range(3):
-                for j in range(3):
-                    rots[3 * i + j, q] = rot[i, j]
-            trig[0, q], trig[1, q], trig[2, q], trig[3, q] = cr, sr, cp, sp
             if k == 0:
                 # derivative states at the steady state of the first pose
                 for i in range(h_ss.shape[0]):
@@ -538,9 +592,8 @@ def _particles(X, centre, lin, dt_s, gravity, tilt_max, tilt_rate_max, joints, l
 
 
 @numba.njit(cache=True, parallel=True)
-def _swarm(n_chunks, X, centre, lin, dt_s, gravity, tilt_max, tilt_rate_max, joints, limits,
-           neutral, hb, heads, h_ss, vb, oto_ss, veh_f, veh_w, veh_stats, weights_dt, angular,
-           out):
+def _swarm(n_chunks, X, centre, wo, tb, dt_s, joints, limits, neutral, hb, heads, h_ss, vb,
+           oto_ss, veh_f, veh_w, veh_stats, weights_dt, angular, out):
     # one lockstep chunk of particles per thread (n_chunks: the thread count)
     n_chunks = max(1, min(X.shape[0], n_chunks))
     size = (X.shape[0] + n_chunks - 1) // n_chunks
@@ -548,9 +601,8 @@ def _swarm(n_chunks, X, centre, lin, dt_s, gravity, tilt_max, tilt_rate_max, joi
         a = c * size
         b = min(X.shape[0], a + size)
         if a < b:
-            _particles(X[a:b], centre, lin, dt_s, gravity, tilt_max, tilt_rate_max, joints,
-                       limits, neutral, hb, heads, h_ss, vb, oto_ss, veh_f, veh_w, veh_stats,
-                       weights_dt, angular, out[a:b])
+            _particles(X[a:b], centre, wo, tb, dt_s, joints, limits, neutral, hb, heads, h_ss,
+                       vb, oto_ss, veh_f, veh_w, veh_stats, weights_dt, angular, out[a:b])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -816,8 +868,19 @@ class WashoutFitness:
         c = self.config
         p = c.washout
         self._angular = self.settings.angular_weight > 0.0
-        self._lin_system = washout_system(p)
-        self._lin_cache = DiscretizationCache(self._lin_system)
+        # the washout's own two systems and their discretisation (as WashoutFilter._build)
+        self._att_system = attitude_system(p)
+        self._att_cache = DiscretizationCache(self._att_system)
+        self._trans_system = translation_system(p)
+        self._trans_cache = DiscretizationCache(self._trans_system)
+        # its displacement outputs as single-input blocks, for the per-particle channel
+        t = self._trans_system
+        self._trans_disp = ContinuousSystem(t.A, t.B, t.C[:3], t.D[:3], t.method)
+        self._trans_ss = _steady_map(t)
+        self._inertial = p.gravity_mode == 'reid_nahon'
+        self._tilt_limits = np.ascontiguousarray(np.concatenate(
+            [[p.gravity_m_s2], p.tilt_max_angle_rad, p.tilt_max_rate_rad_s,
+             p.tilt_max_acceleration_rad_s2]), dtype=float)
         self._heads = np.ascontiguousarray([c.occupant(nm).head_position_m
                                             for nm in self.names])
         self._head_system = simulator_head_motion_system(len(self.names),
@@ -845,25 +908,47 @@ class WashoutFitness:
         ref = simulate(self.config, stamps, f, w, self.common_position_m)
         dt_ns = block_intervals(stamps, None)
         dt_s = dt_ns * 1e-9
-        # Linear washout responses at r = 0 and per unit of r (eq. 5 and eqs. 1-4 are linear).
-        dw = ref.washout.angular_acceleration
-        m = transfer_matrices(w, dw)
+        # Linear washout responses at r = 0 and per unit of r (eq. 5 and eqs. 1-4 are linear):
+        # the attitude channel's, and the translational input (reid_nahon, rotated per
+        # particle in the kernel) or the translational channel's displacement (paper). The
+        # states start as WashoutFilter._initialise: at the steady state of the first sample,
+        # transferred with no angular acceleration; the tilt low-pass at rest.
+        n = stamps.size
         g = p.gravity_m_s2
-        u0 = np.column_stack([f[:, 0], f[:, 1], f[:, 2] - g, f[:, 0], f[:, 1], w])
-        phi, pp, qq, index = self._lin_cache.stacks(dt_ns)
-        lin = np.empty((stamps.size, len(_LIN_ROWS), 4))
-        sys = self._lin_system
+        m = transfer_matrices(w, ref.washout.angular_acceleration)
+        m_init = transfer_matrices(w[:1], np.zeros((1, 3)))[0]
+        t_init = np.empty((9, 4))
+        t_init[:, 0] = self._trans_ss @ (f[0] - [0.0, 0.0, g])
+        t_init[:, 1:] = self._trans_ss @ m_init
+        lin = np.empty((n, len(_LIN_ROWS), 4))
+        att = self._att_system
+        phi, pp, qq, index = self._att_cache.stacks(dt_ns)
         for col in range(4):
             if col == 0:
-                u = u0
+                u = np.column_stack([f[:, :2], w])
+                u_init = np.concatenate([f[0, :2], w[0]])
             else:
-                mr = m[:, :, col - 1]
-                u = np.column_stack([mr, mr[:, :2], np.zeros((stamps.size, 3))])
-            u = np.ascontiguousarray(u)
-            x = sys.steady_state(u[0])
-            x[9:13] = 0.0   # tilt low-pass starts at rest (washout module doc)
-            y = ss_run(phi, pp, qq, sys.C, sys.D, index, u, x, np.zeros(8), False)
-            lin[:, :, col] = y[:, _LIN_ROWS]
+                u = np.column_stack([m[:, :2, col - 1], np.zeros((n, 3))])
+                u_init = np.concatenate([m_init[:2, col - 1], np.zeros(3)])
+            x = att.steady_state(u_init)
+            x[:4] = 0.0   # the two tilt low-pass blocks come first
+            y = ss_run(phi, pp, qq, att.C, att.D, index, np.ascontiguousarray(u), x,
+                       np.zeros(5), False)
+            lin[:, 3:, col] = y[:, :5]
+        if self._inertial:
+            lin[:, :3, 0] = f
+            lin[:, :3, 1:] = m
+        else:
+            trans = self._trans_system
+            phi, pp, qq, index = self._trans_cache.stacks(dt_ns)
+            for col in range(4):
+                u = f - [0.0, 0.0, g] if col == 0 else m[:, :, col - 1]
+                y = ss_run(phi, pp, qq, trans.C, trans.D, index, np.ascontiguousarray(u),
+                           t_init[:, col].copy(), np.zeros(3), False)
+                lin[:, :3, col] = y[:, :3]
+        tb = _block_stacks(self._trans_disp, self._trans_cache, dt_ns)
+        wo = (np.ascontiguousarray(lin), self._tilt_limits, self._inertial,
+              p.pivot_mode == 'washout_point', np.ascontiguousarray(t_init))
         # Without an angular term (angular_weight 0, the default) the simulator's body rates and
         # semicircular canals feed nothing: their blocks are left out (a third of the work).
         n_h = len(self.names)
@@ -881,10 +966,7 @@ class WashoutFitness:
         weights_dt = dt_s.copy()
         weights_dt[0] = 0.0
         weights_dt /= weights_dt.sum()
-        arrays = (np.ascontiguousarray(lin), np.ascontiguousarray(dt_s), float(g),
-                  np.ascontiguousarray(p.tilt_max_angle_rad, dtype=float),
-                  np.ascontiguousarray(p.tilt_max_rate_rad_s, dtype=float),
-                  self._joints, self._limits, self._neutral,
+        arrays = (wo, tb, np.ascontiguousarray(dt_s), self._joints, self._limits, self._neutral,
                   hb, self._heads, self._head_ss, vest, self._oto_ss, veh_f, veh_w, veh_stats,
                   weights_dt, self._angular)
         common = reference_metrics(ref, self.names, self.config.platform)
