@@ -1,5 +1,7 @@
 """Washout-position fitness, eqs. 7-13 (issue: optimal washout position)."""
 
+import dataclasses
+
 import numpy as np
 from numpy.testing import assert_allclose
 import pytest
@@ -13,12 +15,14 @@ from washout_ros.core.fitness import (
     combine,
     FitnessSettings,
     load_fitness_settings,
+    reference_metrics,
     WashoutFitness,
 )
-from washout_ros.core.lti import ss_run
+from washout_ros.core.lti import ContinuousSystem, DiscretizationCache, ss_run
 from washout_ros.core.platform import leg_lengths
 from washout_ros.core.scenarios import make_scenario
 from washout_ros.core.vestibular import VestibularModel
+from washout_ros.core.washout import GRAVITY_MODES, PIVOT_MODES, translation_system
 
 
 @pytest.fixture(scope='module')
@@ -57,6 +61,7 @@ def by_hand(config, traj, x, name, m=0.01):
     u0, f0, r0, _ = figures(config.platform_centre_m)
     u, f, r, s = figures(x)
     assert np.all(s > 0.0)
+    assert min(r0, r) > FitnessSettings().min_correlation   # 1/r here has no guard
     return u / u0 + (1.0 / r) / (1.0 / r0) + f / f0 + m * np.sum(1.0 / s - 1.0)
 
 
@@ -103,18 +108,30 @@ def test_swarm_equals_particle_by_particle(multi):
         assert_allclose(v, multi.reference(x), rtol=1e-10)
 
 
-def test_block_foh_equals_full_ss_run():
-    vest = VestibularModel()
+def _translation_displacement():
+    # the washout's translational channel with its displacement outputs only: the system the
+    # fitness kernel runs per particle under gravity_mode 'reid_nahon'
+    t = translation_system(load_config().washout)
+    return ContinuousSystem(t.A, t.B, t.C[:3], t.D[:3], t.method), DiscretizationCache(t)
+
+
+@pytest.mark.parametrize('which', ['vestibular', 'translation'])
+def test_block_foh_equals_full_ss_run(which):
+    if which == 'vestibular':
+        vest = VestibularModel()
+        system, cache, n_blocks = vest.system, vest._filter.cache, 6   # otolith, canal per axis
+    else:
+        (system, cache), n_blocks = _translation_displacement(), 3     # one block per axis
     rng = np.random.default_rng(0)
-    u = rng.normal(size=(300, 6))
+    m = system.n_inputs
+    u = rng.normal(size=(300, m))
     dt = np.full(300, 10_000_000, dtype=np.int64)
     dt[150:] = 1_000_000
-    x0 = rng.normal(size=vest.system.n_states)
-    phi, p, q, index = vest._filter.cache.stacks(dt)
-    full = ss_run(phi, p, q, vest.system.C, vest.system.D, index, u, x0.copy(), np.zeros(6),
-                  False)
-    blocks = _block_stacks(vest.system, vest._filter.cache, dt)
-    assert blocks[0].shape[0] == 6      # one otolith and one canal block per axis
+    x0 = rng.normal(size=system.n_states)
+    phi, p, q, index = cache.stacks(dt)
+    full = ss_run(phi, p, q, system.C, system.D, index, u, x0.copy(), np.zeros(m), False)
+    blocks = _block_stacks(system, cache, dt)
+    assert blocks[0].shape[0] == n_blocks
     assert_allclose(_block_ss(blocks, u, x0.copy()), full, rtol=0, atol=0)
 
 
@@ -224,3 +241,133 @@ def test_experiments_command_writes_table_and_figures(tmp_path):
     assert 'single occupant' in table and 'multi-occupant (drive task)' in table
     for name in ('fig7_sensation.png', 'fig8_actuator_usage.png', 'fig9_convergence.png'):
         assert (tmp_path / name).stat().st_size > 1000
+
+
+# -- the completed washout (gravity and pivot modes, tilt acceleration limit) ------------------
+
+def _surge_and_sway(rate_hz=100.0, duration_s=12.0):
+    """Surge and sway together, sustained and oscillating, with roll, pitch and yaw rates:
+    both tilt axes are busy (the sustained parts ask for more than the tilt angle limits)."""
+    t = np.arange(0.0, duration_s, 1.0 / rate_hz)
+    ramp = np.minimum(t / 2.0, 1.0)
+
+    def hold(t0, t1):
+        u = np.clip((t - t0) / (t1 - t0), 0.0, 1.0)
+        return u * u * (3.0 - 2.0 * u)
+
+    f = np.column_stack([1.5 * hold(1.0, 3.0) + 2.0 * ramp * np.sin(2 * np.pi * 0.8 * t),
+                         -1.8 * hold(3.0, 5.0) + 1.5 * ramp * np.sin(2 * np.pi * 1.1 * t + 0.5),
+                         9.80665 + 0.3 * np.sin(2 * np.pi * 0.4 * t)])
+    w = np.column_stack([0.05 * np.sin(2 * np.pi * 0.3 * t),
+                         0.04 * np.sin(2 * np.pi * 0.2 * t + 1),
+                         0.1 * np.sin(2 * np.pi * 0.1 * t)])
+    return t, f, w
+
+
+# Unequal per-axis tilt settings, (pitch, roll) order, all binding on _surge_and_sway: a fitness
+# that read one axis's limit for the other would not follow simulate().
+_TILT = dict(tilt_scale=[0.5, 0.7], tilt_max_rate_rad_s=[0.03, 0.05],
+             tilt_max_acceleration_rad_s2=[0.08, 0.2], tilt_max_angle_rad=[0.06, 0.09])
+
+
+def _with_washout(config, **changes):
+    return dataclasses.replace(config, washout=config.washout.replace(**changes))
+
+
+@pytest.fixture(scope='module')
+def surge_and_sway():
+    return _surge_and_sway()
+
+
+def test_tilt_limits_bind_on_both_axes_of_the_mode_test_case(surge_and_sway):
+    # the case of the mode test below reaches every tilt limit (else it could not tell them)
+    config = _with_washout(load_config(), **_TILT)
+    res = simulate(config, *surge_and_sway)
+    tilt = res.washout.tilt                        # [roll, pitch]
+    rate = np.diff(tilt, axis=0) / 0.01
+    acc = np.diff(rate, axis=0) / 0.01
+    for axis, limit in ((1, 0), (0, 1)):          # tilt column, limit index (pitch, roll)
+        # (the acceleration-limited approach overshoots the clipped target by about
+        # rate * dt / 2: 0.3 % here)
+        assert_allclose(np.abs(tilt[:, axis]).max(), _TILT['tilt_max_angle_rad'][limit],
+                        rtol=0.01)
+        assert_allclose(np.abs(rate[:, axis]).max(), _TILT['tilt_max_rate_rad_s'][limit],
+                        rtol=1e-6)
+        assert_allclose(np.abs(acc[:, axis]).max(), _TILT['tilt_max_acceleration_rad_s2'][limit],
+                        rtol=1e-6)
+
+
+@pytest.mark.parametrize('gravity_mode', GRAVITY_MODES)
+@pytest.mark.parametrize('pivot_mode', PIVOT_MODES)
+def test_fitness_equals_simulate_in_every_mode(surge_and_sway, gravity_mode, pivot_mode):
+    config = _with_washout(load_config(), gravity_mode=gravity_mode, pivot_mode=pivot_mode,
+                           **_TILT)
+    fit = WashoutFitness(config, [surge_and_sway])
+    X = config.platform_centre_m + np.array([[0.6, -0.4, -0.5], [-0.5, 0.3, 0.6]])
+    values = fit(X)
+    for x, v in zip(X, values):
+        assert_allclose(v, by_hand(config, surge_and_sway, x, 'driver'), rtol=1e-9)
+    assert_allclose(values, [fit.reference(x) for x in X], rtol=1e-9)
+
+
+def test_modes_change_the_fitness(surge_and_sway):
+    # each mode is felt (so the equality above is not that of four identical chains)
+    x = load_config().platform_centre_m + np.array([[0.6, -0.4, -0.5]])
+    values = {}
+    for gm in GRAVITY_MODES:
+        for pm in PIVOT_MODES:
+            config = _with_washout(load_config(), gravity_mode=gm, pivot_mode=pm, **_TILT)
+            values[gm, pm] = WashoutFitness(config, [surge_and_sway])(x)[0]
+    v = np.array(list(values.values()))
+    assert np.min(np.abs(v[:, None] - v[None, :]) + np.eye(4)) > 1e-3
+
+
+# -- the limits cut at the common position ------------------------------------------------------
+
+def _limited_case(kind):
+    """A config and trajectory that the limits cut at the common position, angles included.
+
+    ``rate``: fig6 twice as strong on a platform with 0.05 m/s actuators (the commanded
+    lengths stay inside, the rate limit scales whole steps, angles too). ``stroke``: fig6 on a
+    platform of +-0.02 m stroke (translation cut to zero, angles scaled).
+    """
+    config = load_config()
+    geo = config.platform
+    s = make_scenario('fig6', 100.0, 12.0)
+    f, w = s.specific_force.copy(), s.angular_velocity.copy()
+    if kind == 'rate':
+        f[:, :2] *= 2.0
+        f[:, 2] = 9.80665 + 2.0 * (f[:, 2] - 9.80665)
+        w *= 2.0
+        geo = dataclasses.replace(geo, max_rate_m_s=0.05)
+    else:
+        neutral = float(geo.neutral_lengths_m[0])
+        geo = dataclasses.replace(geo, min_length_m=neutral - 0.02, max_length_m=neutral + 0.02)
+    return dataclasses.replace(config, platform=geo), (s.t, f, w)
+
+
+@pytest.mark.parametrize('kind', ['rate', 'stroke'])
+def test_terms_follow_simulate_where_the_limits_cut(kind):
+    # Usage comes from the limited lengths, and the head moves with the limited pose (its
+    # rotation, not the commanded one): both differ from the commanded here, so a kernel that
+    # took either from the commanded pose would not match simulate().
+    config, traj = _limited_case(kind)
+    x = config.platform_centre_m + np.array([0.3, 0.1, -0.2])
+    res = simulate(config, *traj, x)
+    assert res.limited_fraction > 0.05
+    assert np.abs(res.pose[:, 3:] - res.commanded_pose[:, 3:]).max() > 1e-3
+    commanded = leg_lengths(config.platform, res.commanded_pose)
+    neutral = config.platform.neutral_lengths_m
+    usage_commanded = np.mean(np.abs(commanded - neutral).sum(1))
+    assert abs(usage_commanded - res.mean_actuator_usage_m) > 1e-3 * res.mean_actuator_usage_m
+    fit = WashoutFitness(config, [traj], angular_weight=1.0)
+    raw = fit.raw_metrics(x[None])
+    ref = reference_metrics(res, ('driver',), config.platform)
+    assert_allclose(raw['usage'][0], np.mean(np.abs(res.lengths_m - neutral).sum(1)), rtol=1e-9)
+    assert_allclose(raw['margins'][0], ref['margins'], rtol=1e-9, atol=1e-12)
+    for key in ('mse_f', 'mse_w', 'corr_f'):
+        assert_allclose(raw['driver'][key][0], ref['driver'][key], rtol=1e-9, err_msg=key)
+    f, terms = fit.terms(x[None])
+    assert_allclose(f[0], fit.reference(x), rtol=1e-9)
+    if kind == 'rate':      # commanded lengths inside: a finite fitness to compare in full
+        assert terms['barrier'][0] < 1.0
