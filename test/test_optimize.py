@@ -339,3 +339,25 @@ def test_default_acpso_leaves_a_rastrigin_local_minimum_that_plain_chaos_search_
     misses = [minimize(rastrigin, [-5.12] * 3, [5.12] * 3, seed=s, stall_sigma=1e-12,
                        **kw).fun < 1e-3 for s in range(1000, 1020)]
     assert sum(hits) >= 19 and sum(misses) <= 17
+
+
+def test_default_acpso_refined_point_becomes_a_personal_best(monkeypatch):
+    # Step 3 of the default: the point the chaos search refined, m, becomes the personal best
+    # of the particle holding the global best, so the next move (eq. 14's social term) is drawn
+    # to it. Checked after every iteration of a run through minimize(); the local search must
+    # have moved m away from every swarm position in most iterations, or this checks nothing.
+    seen = []
+
+    class Checked(optimize._ACPSO):
+        def iterate(self, k):
+            super().iterate(k)
+            assert self.fm == self.budget.best_f          # m is the best point evaluated
+            assert self.pbest_f[self.g] == self.fm and self.gbest_f == self.fm
+            np.testing.assert_array_equal(self.pbest_x[self.g], self.m)
+            np.testing.assert_array_equal(self.gbest_x, self.m)
+            seen.append(not np.any(np.all(self.x == self.m, axis=1)))
+
+    monkeypatch.setitem(optimize._CLASSES, 'acpso', Checked)
+    res = minimize(sphere, LOWER, UPPER, max_iter=20, seed=3)
+    assert len(seen) == 20 and np.mean(seen) > 0.5
+    assert res.fun < 1e-4
