@@ -20,12 +20,19 @@ run while numpy's BLAS threads still spin, about 2.5 times slower); best of ``--
 
 Target (issue): >= 5,000 evaluations/s at 100 Hz and >= 500/s at 1 kHz, single occupant.
 
-Run: ``python bench/fitness_throughput.py [--repeats 20]`` from the package root (about half a
-minute, most of it the per-sample baseline at 1 kHz). Ends with one summary line of name=value
-pairs.
+The washout runs as configured (``gravity_mode 'reid_nahon'`` by default, whose translational
+channel the swarm runs per particle); ``--gravity-mode paper`` measures the paper's linear form
+instead (the whole translation precomputed), which shows what the per-particle channel costs.
+Throughput depends on the machine and its load: compare against other code in the same session
+(e.g. the landed commit, from its own tree with its own ``PYTHONPATH``), not across sessions.
+
+Run: ``python bench/fitness_throughput.py [--repeats 20] [--gravity-mode paper]`` from the
+package root (about half a minute, most of it the per-sample baseline at 1 kHz). Ends with one
+summary line of name=value pairs.
 """
 
 import argparse
+import dataclasses
 import os
 import sys
 import time
@@ -44,7 +51,7 @@ from washout_ros.core.fitness import load_fitness_settings, WashoutFitness  # no
 from washout_ros.core.perception import Perception  # noqa: E402
 from washout_ros.core.platform import PoseLimiter  # noqa: E402
 from washout_ros.core.scenarios import make_scenario  # noqa: E402
-from washout_ros.core.washout import WashoutFilter  # noqa: E402
+from washout_ros.core.washout import GRAVITY_MODES, WashoutFilter  # noqa: E402
 
 SWARM = 30
 
@@ -76,9 +83,12 @@ def per_sample_fitness(fit, x):
     return fit.fitness_of_results(results)
 
 
-def measure(config_name, mode, rate_hz, repeats, reference_particles):
+def measure(config_name, mode, rate_hz, repeats, reference_particles, gravity_mode=None):
     path = default_config_path(config_name)
     config = load_config(path)
+    if gravity_mode is not None:
+        config = dataclasses.replace(config,
+                                     washout=config.washout.replace(gravity_mode=gravity_mode))
     sc = make_scenario('fig6', rate_hz, 20.0)
     t0 = time.perf_counter()
     fit = WashoutFitness(config, [(sc.t, sc.specific_force, sc.angular_velocity)], mode=mode,
@@ -113,14 +123,16 @@ def measure(config_name, mode, rate_hz, repeats, reference_particles):
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--repeats', type=int, default=20, help='timed swarm calls (best of)')
+    parser.add_argument('--gravity-mode', choices=GRAVITY_MODES, default=None,
+                        help='override the configured washout.gravity_mode')
     args = parser.parse_args(argv)
     print(f'swarm of {SWARM}, fig6 20 s, numba threads {numba.get_num_threads()}, '
-          f'{os.cpu_count()} CPUs')
+          f'{os.cpu_count()} CPUs, gravity_mode {args.gravity_mode or "as configured"}')
     out = {}
     for name, mode in (('washout.yaml', 'single'), ('spaag.yaml', 'multi')):
         for rate in (100.0, 1000.0):
             out[mode, rate] = measure(name, mode, rate, args.repeats,
-                                      10 if rate < 500 else 3)
+                                      10 if rate < 500 else 3, args.gravity_mode)
     worst = max(v[3] for v in out.values())
     ok = out['single', 100.0][0] >= 5000 and out['single', 1000.0][0] >= 500
     print()
