@@ -360,16 +360,16 @@ def _particles(X, centre, wo, tb, dt_s, joints, limits, neutral, hb, heads, h_ss
     """Metrics of washout positions ``X`` (P, 3) on one trajectory, in lockstep; ``out``
     (P, 13 + 3 H) receives them.
 
-    One pass over the samples, nothing stored per sample. ``wo`` is the washout's part:
-    ``(lin, tilt_limits, inertial, pivot_shift, t_init)`` and ``tb``. ``lin`` (N, 8, 4): per sample
-    the eight linear washout outputs (``_LIN_ROWS``) at ``r = 0`` and per unit of ``r_x, r_y,
-    r_z``: rows 0-2 the displacement (``gravity_mode 'paper'``) or the transferred specific
-    force (``inertial``, ``'reid_nahon'``), rows 3-7 the attitude channel's low-passed specific
-    force x, y and high-pass angles. ``tilt_limits``: the filter's gravity, tilt max angle,
-    rate and acceleration (``WashoutFilter._limits``). ``pivot_shift``: the cabin moves about
-    the washout point (``pivot_mode 'washout_point'``). ``tb``: the translational channel's
-    block system (displacement outputs), run per particle when ``inertial``, from the state
-    ``t_init[:, 0] + t_init[:, 1:] @ r`` (its steady state at the first sample, as
+    One pass over the samples, nothing stored per sample. The washout's part is ``wo`` =
+    ``(lin, tilt_limits, inertial, pivot_shift, t_init)`` and ``tb``. ``lin`` (N, 8, 4): per
+    sample the eight linear washout outputs (``_LIN_ROWS``) at ``r = 0`` and per unit of
+    ``r_x, r_y, r_z``: rows 0-2 the displacement (``gravity_mode 'paper'``) or the transferred
+    specific force (``inertial``, ``'reid_nahon'``), rows 3-7 the attitude channel's low-passed
+    specific force x, y and high-pass angles. ``tilt_limits``: the filter's gravity, tilt max
+    angle, rate and acceleration (``WashoutFilter._limits``). ``pivot_shift``: the cabin moves
+    about the washout point (``pivot_mode 'washout_point'``). ``tb``: the translational
+    channel's block system (displacement outputs), run per particle when ``inertial``, from the
+    state ``t_init[:, 0] + t_init[:, 1:] @ r`` (its steady state at the first sample, as
     ``WashoutFilter._initialise``).
 
     Per sample, first per particle (scalar): the attitude from ``lin`` and
