@@ -297,11 +297,16 @@ def test_tilt_limits_bind_on_both_axes_of_the_mode_test_case(surge_and_sway):
                         rtol=1e-6)
 
 
+# Soft input limits that bind on _surge_and_sway, unequal per axis
+_SOFT = dict(translation_limit=[1.2, 0.9, 0.2], rotation_limit=[0.03, 0.02, 0.05])
+
+
+@pytest.mark.parametrize('soft', [False, True], ids=['linear', 'soft_limits'])
 @pytest.mark.parametrize('gravity_mode', GRAVITY_MODES)
 @pytest.mark.parametrize('pivot_mode', PIVOT_MODES)
-def test_fitness_equals_simulate_in_every_mode(surge_and_sway, gravity_mode, pivot_mode):
+def test_fitness_equals_simulate_in_every_mode(surge_and_sway, gravity_mode, pivot_mode, soft):
     config = _with_washout(load_config(), gravity_mode=gravity_mode, pivot_mode=pivot_mode,
-                           **_TILT)
+                           **_TILT, **(_SOFT if soft else {}))
     fit = WashoutFitness(config, [surge_and_sway])
     X = config.platform_centre_m + np.array([[0.6, -0.4, -0.5], [-0.5, 0.3, 0.6]])
     values = fit(X)

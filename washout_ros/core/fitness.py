@@ -105,6 +105,7 @@ from washout_ros.core.washout import (
     block_intervals,
     check_signals,
     rotate_zyx,
+    soft_limit,
     tilt_update,
     translation_system,
 )
@@ -361,20 +362,24 @@ def _particles(X, centre, wo, tb, dt_s, joints, limits, neutral, hb, heads, h_ss
     (P, 13 + 3 H) receives them.
 
     One pass over the samples, nothing stored per sample. The washout's part is ``wo`` =
-    ``(lin, tilt_limits, inertial, pivot_shift, t_init)`` and ``tb``. ``lin`` (N, 8, 4): per
-    sample the eight linear washout outputs (``_LIN_ROWS``) at ``r = 0`` and per unit of
-    ``r_x, r_y, r_z``: rows 0-2 the displacement (``gravity_mode 'paper'``) or the transferred
-    specific force (``inertial``, ``'reid_nahon'``), rows 3-7 the attitude channel's low-passed
+    ``(lin, tilt_limits, inertial, pivot_shift, t_init, soft, trans_ss, rotated)`` and ``tb``.
+    ``lin`` (N, 8, 4): per sample the eight linear washout outputs (``_LIN_ROWS``) at ``r = 0``
+    and per unit of ``r_x, r_y, r_z``: rows 0-2 the displacement (``gravity_mode 'paper'``,
+    no translational soft limits) or the transferred specific force (``inertial``: the
+    channel runs per particle, under ``'reid_nahon'`` or soft limits), rows 3-7 the attitude channel's low-passed
     specific force x, y and high-pass angles. ``tilt_limits``: the filter's gravity, tilt max
     angle, rate and acceleration (``WashoutFilter._limits``). ``pivot_shift``: the cabin moves
     about the washout point (``pivot_mode 'washout_point'``). ``tb``: the translational
     channel's block system (displacement outputs), run per particle when ``inertial``, from the
-    state ``t_init[:, 0] + t_init[:, 1:] @ r`` (its steady state at the first sample, as
-    ``WashoutFilter._initialise``).
+    steady state ``trans_ss @ soft(t_init[:, 0] + t_init[:, 1:] @ r)`` of its first input, as
+    ``WashoutFilter._initialise``. ``soft``: the washout's soft input limits
+    (``washout.soft_limit``; translation, then rotation, which ``lin`` already carries).
+    ``rotated``: the input is taken in the cabin's attitude (``'reid_nahon'``).
 
     Per sample, first per particle (scalar): the attitude from ``lin`` and
     ``washout.tilt_update`` (per-particle tilt and tilt rate), its rotation and, when
-    ``inertial``, the translational input ``washout.rotate_zyx(attitude, f_w) - g e_z``; then
+    ``inertial``, the translational input ``soft(washout.rotate_zyx(attitude, f_w) - g e_z)``;
+    then
     the translational channel for all particles at once (vectorised over particles); then per
     particle the motion-reference-point shift of ``washout.washout_kernel`` and the steps of
     ``platform.limit_run``. The sines and cosines of the commanded angles serve the shift, the
@@ -387,7 +392,7 @@ def _particles(X, centre, wo, tb, dt_s, joints, limits, neutral, hb, heads, h_ss
     mse_w, corr_f. Without ``angular``, ``hb`` and ``vb`` hold only the specific-force blocks
     and mse_w is NaN.
     """
-    lin, tilt_limits, inertial, pivot_shift, t_init = wo
+    lin, tilt_limits, inertial, pivot_shift, t_init, soft, trans_ss, rotated = wo
     gravity = tilt_limits[0]
     tilt_max, tilt_rate_max, tilt_acc_max = tilt_limits[1:3], tilt_limits[3:5], tilt_limits[5:7]
     n_p = X.shape[0]
@@ -420,7 +425,8 @@ def _particles(X, centre, wo, tb, dt_s, joints, limits, neutral, hb, heads, h_ss
     y_t = np.empty((3, n_p))
     xs_t = np.empty((tb[0].shape[0], 3, n_p))
     ups_t = np.zeros((tb[0].shape[0], n_p))
-    x_t = np.empty(t_init.shape[0])
+    x_t = np.empty(trans_ss.shape[0])
+    u0 = np.empty(3)
     # scratch of the scalar part
     y8 = np.empty(8)
     state = np.empty(12)
@@ -433,7 +439,7 @@ def _particles(X, centre, wo, tb, dt_s, joints, limits, neutral, hb, heads, h_ss
     row = np.empty(22)
     # per sample, particles last: head-motion inputs and outputs, commanded angles, rotations,
     # roll/pitch trig
-    m_h = 3 * n_heads + 3
+    m_h = 3 * n_heads + 6
     u_h = np.empty((m_h, n_p))
     y_h = np.empty((m_h, n_p))
     angles = np.empty((3, n_p))
@@ -481,15 +487,23 @@ def _particles(X, centre, wo, tb, dt_s, joints, limits, neutral, hb, heads, h_ss
             trig[0, q], trig[1, q], trig[2, q], trig[3, q] = cr, sr, cp, sp
             if inertial:
                 # Reid & Nahon: the transferred specific force (y8[0:3]) in the cabin's
-                # attitude, less gravity
-                a0, a1, a2 = rotate_zyx(roll, pitch, yaw, y8)
-                u_t[0, q] = a0
-                u_t[1, q] = a1
-                u_t[2, q] = a2 - gravity
+                # attitude, less gravity (or, in the paper's form with soft limits, itself),
+                # through the soft limits
+                if rotated:
+                    a0, a1, a2 = rotate_zyx(roll, pitch, yaw, y8)
+                else:
+                    a0, a1, a2 = y8[0], y8[1], y8[2]
+                u_t[0, q] = soft_limit(a0, soft[0])
+                u_t[1, q] = soft_limit(a1, soft[1])
+                u_t[2, q] = soft_limit(a2 - gravity, soft[2])
                 if k == 0:
-                    for i in range(t_init.shape[0]):
-                        x_t[i] = (t_init[i, 0] + t_init[i, 1] * r0 + t_init[i, 2] * r1
-                                  + t_init[i, 3] * r2)
+                    # at the steady state of the first (level-cabin) input
+                    for i in range(3):
+                        u0[i] = soft_limit(t_init[i, 0] + t_init[i, 1] * r0
+                                           + t_init[i, 2] * r1 + t_init[i, 3] * r2, soft[i])
+                    for i in range(trans_ss.shape[0]):
+                        x_t[i] = (trans_ss[i, 0] * u0[0] + trans_ss[i, 1] * u0[1]
+                                  + trans_ss[i, 2] * u0[2])
                     _bank_state(tb, x_t, xs_t, q)
             else:
                 y_t[0, q], y_t[1, q], y_t[2, q] = y8[0], y8[1], y8[2]
@@ -538,6 +552,8 @@ def _particles(X, centre, wo, tb, dt_s, joints, limits, neutral, hb, heads, h_ss
             u_h[3 * n_heads, q] = row[3]
             u_h[3 * n_heads + 1, q] = row[4]
             u_h[3 * n_heads + 2, q] = row[5]
+            for i in range(3):
+                u_h[3 * n_heads + 3 + i, q] = rot[2, i] * gravity
             if k == 0:
                 # derivative states at the steady state of the first pose
                 for i in range(h_ss.shape[0]):
@@ -559,9 +575,10 @@ def _particles(X, centre, wo, tb, dt_s, joints, limits, neutral, hb, heads, h_ss
             for q in range(n_p):
                 a0 = y_h[3 * h, q]
                 a1 = y_h[3 * h + 1, q]
-                a2 = y_h[3 * h + 2, q] + gravity
+                a2 = y_h[3 * h + 2, q]
                 for i in range(3):
-                    u_v[i, q] = rots[i, q] * a0 + rots[3 + i, q] * a1 + rots[6 + i, q] * a2
+                    u_v[i, q] = (rots[i, q] * a0 + rots[3 + i, q] * a1 + rots[6 + i, q] * a2
+                                 + y_h[3 * n_heads + 3 + i, q])
             if k == 0:
                 # otolith states at the steady state of the first specific force
                 for q in range(n_p):
@@ -891,7 +908,12 @@ class WashoutFitness:
         t = self._trans_system
         self._trans_disp = ContinuousSystem(t.A, t.B, t.C[:3], t.D[:3], t.method)
         self._trans_ss = _steady_map(t)
-        self._inertial = p.gravity_mode == 'reid_nahon'
+        # the translational channel runs per particle where its input is not linear in r_w:
+        # in the cabin's attitude (reid_nahon) or through soft limits
+        self._rotated = p.gravity_mode == 'reid_nahon'
+        self._inertial = self._rotated or bool(np.any(p.translation_limit > 0.0))
+        self._soft = np.ascontiguousarray(np.concatenate([p.translation_limit,
+                                                          p.rotation_limit]), dtype=float)
         self._tilt_limits = np.ascontiguousarray(np.concatenate(
             [[p.gravity_m_s2], p.tilt_max_angle_rad, p.tilt_max_rate_rad_s,
              p.tilt_max_acceleration_rad_s2]), dtype=float)
@@ -931,16 +953,22 @@ class WashoutFitness:
         g = p.gravity_m_s2
         m = transfer_matrices(w, ref.washout.angular_acceleration)
         m_init = transfer_matrices(w[:1], np.zeros((1, 3)))[0]
-        t_init = np.empty((9, 4))
-        t_init[:, 0] = self._trans_ss @ (f[0] - [0.0, 0.0, g])
-        t_init[:, 1:] = self._trans_ss @ m_init
+        # the translational input of the first sample, at r = 0 and per unit of r
+        t_in = np.empty((3, 4))
+        t_in[:, 0] = f[0] - [0.0, 0.0, g]
+        t_in[:, 1:] = m_init
+        t_init = self._trans_ss @ t_in
         lin = np.empty((n, len(_LIN_ROWS), 4))
         att = self._att_system
         phi, pp, qq, index = self._att_cache.stacks(dt_ns)
+        # the rotational input through its soft limits (it does not depend on r)
+        w_soft = np.array([[soft_limit(float(v), float(lim)) for v, lim in
+                            zip(row, self._soft[3:])] for row in w]) if np.any(
+            self._soft[3:] > 0.0) else w
         for col in range(4):
             if col == 0:
-                u = np.column_stack([f[:, :2], w])
-                u_init = np.concatenate([f[0, :2], w[0]])
+                u = np.column_stack([f[:, :2], w_soft])
+                u_init = np.concatenate([f[0, :2], w_soft[0]])
             else:
                 u = np.column_stack([m[:, :2, col - 1], np.zeros((n, 3))])
                 u_init = np.concatenate([m_init[:2, col - 1], np.zeros(3)])
@@ -962,12 +990,16 @@ class WashoutFitness:
                 lin[:, :3, col] = y[:, :3]
         tb = _block_stacks(self._trans_disp, self._trans_cache, dt_ns)
         wo = (np.ascontiguousarray(lin), self._tilt_limits, self._inertial,
-              p.pivot_mode == 'washout_point', np.ascontiguousarray(t_init))
+              p.pivot_mode == 'washout_point', np.ascontiguousarray(t_in),
+              self._soft, np.ascontiguousarray(self._trans_ss), self._rotated)
         # Without an angular term (angular_weight 0, the default) the simulator's body rates and
         # semicircular canals feed nothing: their blocks are left out (a third of the work).
         n_h = len(self.names)
+        # the head accelerations and the lagged gravity feed the otoliths; the angle rates only
+        # the canals
         hb = _block_stacks(self._head_system, self._head_cache, dt_ns,
-                           None if self._angular else range(3 * n_h))
+                           None if self._angular else
+                           list(range(3 * n_h)) + list(range(3 * n_h + 3, 3 * n_h + 6)))
         dv = dt_ns.copy()
         dv[0] = dv[1]
         vest = _block_stacks(self._vest_system, self._vest_cache, dv,
