@@ -366,8 +366,8 @@ def _particles(X, centre, wo, tb, dt_s, joints, limits, neutral, hb, heads, h_ss
     ``lin`` (N, 8, 4): per sample the eight linear washout outputs (``_LIN_ROWS``) at ``r = 0``
     and per unit of ``r_x, r_y, r_z``: rows 0-2 the displacement (``gravity_mode 'paper'``,
     no translational soft limits) or the transferred specific force (``inertial``: the
-    channel runs per particle, under ``'reid_nahon'`` or soft limits), rows 3-7 the attitude channel's low-passed
-    specific force x, y and high-pass angles. ``tilt_limits``: the filter's gravity, tilt max
+    channel runs per particle, under ``'reid_nahon'`` or soft limits), rows 3-7 the attitude
+    channel's low-passed specific force x, y and high-pass angles. ``tilt_limits``: the filter's gravity, tilt max
     angle, rate and acceleration (``WashoutFilter._limits``). ``pivot_shift``: the cabin moves
     about the washout point (``pivot_mode 'washout_point'``). ``tb``: the translational
     channel's block system (displacement outputs), run per particle when ``inertial``, from the
