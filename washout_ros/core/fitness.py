@@ -364,16 +364,16 @@ def _particles(X, centre, wo, tb, dt_s, joints, limits, neutral, hb, heads, h_ss
     One pass over the samples, nothing stored per sample. The washout's part is ``wo`` =
     ``(lin, tilt_limits, inertial, pivot_shift, t_init, soft, trans_ss, rotated)`` and ``tb``.
     ``lin`` (N, 8, 4): per sample the eight linear washout outputs (``_LIN_ROWS``) at ``r = 0``
-    and per unit of ``r_x, r_y, r_z``: rows 0-2 the displacement (``gravity_mode 'paper'``,
-    no translational soft limits) or the transferred specific force (``inertial``: the
-    channel runs per particle, under ``'reid_nahon'`` or soft limits), rows 3-7 the attitude
-    channel's low-passed specific force x, y and high-pass angles. ``tilt_limits``: the filter's gravity, tilt max
-    angle, rate and acceleration (``WashoutFilter._limits``). ``pivot_shift``: the cabin moves
-    about the washout point (``pivot_mode 'washout_point'``). ``tb``: the translational
-    channel's block system (displacement outputs), run per particle when ``inertial``, from the
-    steady state ``trans_ss @ soft(t_init[:, 0] + t_init[:, 1:] @ r)`` of its first input, as
-    ``WashoutFilter._initialise``. ``soft``: the washout's soft input limits
-    (``washout.soft_limit``; translation, then rotation, which ``lin`` already carries).
+    and per unit of ``r_x, r_y, r_z``: rows 0-2 the displacement (``gravity_mode 'paper'``, no
+    translational soft limits) or the transferred specific force (``inertial``: the channel
+    runs per particle, under ``'reid_nahon'`` or soft limits), rows 3-7 the attitude channel's
+    low-passed specific force x, y and high-pass angles. ``tilt_limits``: the filter's gravity,
+    tilt max angle, rate and acceleration (``WashoutFilter._limits``). ``pivot_shift``: the
+    cabin moves about the washout point (``pivot_mode 'washout_point'``). ``tb``: the
+    translational channel's block system (displacement outputs), run per particle when
+    ``inertial``, from the steady state ``trans_ss @ soft(t_init[:, 0] + t_init[:, 1:] @ r)``
+    of its first input, as ``WashoutFilter._initialise``. ``soft``: the washout's soft input
+    limits (``washout.soft_limit``; translation, then rotation, which ``lin`` already carries).
     ``rotated``: the input is taken in the cabin's attitude (``'reid_nahon'``).
 
     Per sample, first per particle (scalar): the attitude from ``lin`` and
