@@ -10,25 +10,40 @@
     washout_position: [0.2, 0.0, -0.3]    # default: the platform centre (cabin below)
     gravity_m_s2: 9.80665
 
-    # Classical washout (eqs. 1-4). Values: the classical tuning of Reid & Nahon (1985, UTIAS
-    # Report 296) and Nahon & Reid (1990, J. Guidance Control Dyn. 13(2)) in the critically
-    # damped form used for ground-vehicle simulators (Stahl et al. 2014, ITSC), scaled for a
-    # platform of about +/-0.2 m stroke. Per axis [x, y, z] unless stated.
+    # The complete classical washout (eqs. 1-4; washout_ros/core/washout.py). Per axis [x, y, z]
+    # unless stated. Gravity handling and pivot (README, "Decisions where the paper is loose"):
+    gravity_mode: reid_nahon    # paper: the linear form of eqs. 1-4 (cues a vehicle's tilt twice)
+    pivot_mode: washout_point   # paper: the platform rotates about its own centre (step 5)
+    # HOW THESE VALUES WERE TUNED: `python bench/tune_default.py --evals 2500 --seed 2` (the
+    # package's simulate() and ACPSO) on fig6 and the bundled realistic manoeuvres launch_brake,
+    # lane_change and slalom_rough, with this cabin and the SPAAG's (drive task). Objective: the
+    # worst plus half the mean of the driver's specific-force MSE ratio to a platform standing
+    # still, plus penalties for angular-velocity error above standing still's, for the limits
+    # cutting more than 2 % of any manoeuvre, and for a design envelope (5 m/s^2 braking, then
+    # ISO 4138 steady cornering with its yaw rate) leaving the workspace. Tilt rate at most
+    # 4 deg/s (Groen & Bles 2004: up to about 3 deg/s goes unnoticed; the paper's ref. 16
+    # uses 5). The held-out manoeuvres (double_lane_change, brake_in_curve, motorway_rough)
+    # were never seen; bench/cueing_quality.py reports both. The classical Reid & Nahon tuning
+    # this replaced (scales 0.6, translational high-pass at 2.5 rad/s, 3 deg/s tilt) was worse
+    # than standing still on the lane change and the slalom.
     translation:
-      scale: [0.6, 0.6, 0.6]
-      cutoff_rad_s: [2.5, 2.5, 4.0]        # omega_n of the 2nd-order high-pass (eq. 1)
+      scale: [0.1059, 0.1, 0.5871]
+      cutoff_rad_s: [0.3, 4.309, 4.316]    # omega_n of the 2nd-order high-pass (eq. 1)
       damping_ratio: [1.0, 1.0, 1.0]
-      break_rad_s: [0.25, 0.25, 0.4]       # omega_b of the 1st-order high-pass (eq. 1)
+      break_rad_s: [0.07682, 0.07682, 0.07682]   # omega_b of the 1st-order high-pass (eq. 1)
+      limit_m_s2: [0.3579, 0.3362, 5.943]  # soft input limit L tanh(u/L) (0: none)
     tilt:                                   # tilt coordination, [x -> pitch, y -> roll]
-      cutoff_rad_s: [2.0, 2.0]             # 2nd-order low-pass (eq. 2)
+      scale: [0.2467, 0.1556]              # gain on the low-passed specific force
+      cutoff_rad_s: [6.84, 8.0]            # 2nd-order low-pass (eq. 2)
       damping_ratio: [1.0, 1.0]
-      max_angle_rad: [0.2618, 0.2618]      # 15 deg
-      max_rate_rad_s: [0.05236, 0.05236]   # 3 deg/s, below the tilt-rate threshold
-                                            # (Groen & Bles 2004; the paper's ref. 16 uses 5)
+      max_angle_rad: [0.1908, 0.1889]      # about 11 deg
+      max_rate_rad_s: [0.04032, 0.06981]   # 2.3 and 4.0 deg/s
+      max_acceleration_rad_s2: [0.5555, 0.6981]   # 32 and 40 deg/s^2
     rotation:                               # [roll, pitch, yaw] rates
-      scale: [0.6, 0.6, 0.6]
-      cutoff_rad_s: [1.0, 1.0, 1.0]        # 2nd-order high-pass (eq. 4)
+      scale: [1.0, 0.892, 0.0007067]       # yaw is left to the visuals (see README)
+      cutoff_rad_s: [0.6207, 3.999, 2.699] # 2nd-order high-pass (eq. 4)
       damping_ratio: [1.0, 1.0, 1.0]
+      limit_rad_s: [0.5619, 0.5387, 0.02]  # soft input limit L tanh(u/L) (0: none)
     transfer:
       angular_acceleration_cutoff_hz: 20.0  # band-limited derivative of the gyro (eq. 5)
 

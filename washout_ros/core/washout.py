@@ -102,12 +102,12 @@ def _vec(n, *values):
 class WashoutParameters:
     """Parameters of the classical washout, per axis.
 
-    Defaults follow the classical (Reid & Nahon 1985, UTIAS Report 296; Nahon & Reid 1990,
-    J. Guidance 13(2)) tuning in the form used for ground-vehicle simulators (Stahl et al. 2014,
-    the paper's ref. 7): critically damped filters, translational high-pass break around
-    0.25-0.4 rad/s, tilt low-pass around 2 rad/s, rotational high-pass around 1 rad/s, gains
-    below one. They keep the default platform (``PlatformGeometry.default()``) inside its
-    stroke for the paper's Fig. 5 and Fig. 6 signals.
+    Defaults: tuned by ``bench/tune_default.py`` for the default platform
+    (``PlatformGeometry.default()``) on ``fig6`` and the bundled realistic manoeuvres, with
+    the tilt rate at most 4 deg/s, the limits cutting at most 2 % of any manoeuvre and a
+    design envelope of sustained braking and cornering inside the workspace; the classical
+    form (Reid & Nahon 1985, UTIAS Report 296; Nahon & Reid 1990, J. Guidance 13(2)):
+    critically damped filters, gains below one. README, "What the occupants feel".
 
     Attributes
     ----------
@@ -136,20 +136,22 @@ class WashoutParameters:
         ``'paper'`` (the literal step 5: the platform rotates about its own centre)
     """
 
-    translation_scale: np.ndarray = _vec(3, 0.6, 0.6, 0.6)
-    translation_cutoff_rad_s: np.ndarray = _vec(3, 2.5, 2.5, 4.0)
+    # Tuned by bench/tune_default.py (README, "What the occupants feel"); config/washout.yaml
+    # holds the same values.
+    translation_scale: np.ndarray = _vec(3, 0.1059, 0.1, 0.5871)
+    translation_cutoff_rad_s: np.ndarray = _vec(3, 0.3, 4.309, 4.316)
     translation_damping_ratio: np.ndarray = _vec(3, 1.0, 1.0, 1.0)
-    translation_break_rad_s: np.ndarray = _vec(3, 0.25, 0.25, 0.4)
-    tilt_cutoff_rad_s: np.ndarray = _vec(2, 2.0, 2.0)
+    translation_break_rad_s: np.ndarray = _vec(3, 0.07682, 0.07682, 0.07682)
+    tilt_cutoff_rad_s: np.ndarray = _vec(2, 6.84, 8.0)
     tilt_damping_ratio: np.ndarray = _vec(2, 1.0, 1.0)
-    tilt_max_angle_rad: np.ndarray = _vec(2, 0.2618, 0.2618)
-    tilt_max_rate_rad_s: np.ndarray = _vec(2, 0.05236, 0.05236)
-    translation_limit: np.ndarray = _vec(3, 0.0, 0.0, 0.0)
-    rotation_limit: np.ndarray = _vec(3, 0.0, 0.0, 0.0)
-    tilt_scale: np.ndarray = _vec(2, 0.6, 0.6)
-    tilt_max_acceleration_rad_s2: np.ndarray = _vec(2, 0.1745, 0.1745)
-    rotation_scale: np.ndarray = _vec(3, 0.6, 0.6, 0.6)
-    rotation_cutoff_rad_s: np.ndarray = _vec(3, 1.0, 1.0, 1.0)
+    tilt_max_angle_rad: np.ndarray = _vec(2, 0.1908, 0.1889)
+    tilt_max_rate_rad_s: np.ndarray = _vec(2, 0.04032, 0.06981)
+    translation_limit: np.ndarray = _vec(3, 0.3579, 0.3362, 5.943)
+    rotation_limit: np.ndarray = _vec(3, 0.5619, 0.5387, 0.02)
+    tilt_scale: np.ndarray = _vec(2, 0.2467, 0.1556)
+    tilt_max_acceleration_rad_s2: np.ndarray = _vec(2, 0.5555, 0.6981)
+    rotation_scale: np.ndarray = _vec(3, 1.0, 0.892, 0.0007067)
+    rotation_cutoff_rad_s: np.ndarray = _vec(3, 0.6207, 3.999, 2.699)
     rotation_damping_ratio: np.ndarray = _vec(3, 1.0, 1.0, 1.0)
     angular_acceleration_cutoff_hz: float = 20.0
     gravity_m_s2: float = STANDARD_GRAVITY
