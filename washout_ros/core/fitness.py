@@ -75,8 +75,9 @@ whole chunk at once: the translational channel (``'reid_nahon'``), ``perception
 ``lti.foh_sample``'s term for term and the zero entries of the full matrices contribute exact
 zeros, so the result is that of ``ss_run`` on them, checked bit for bit in the tests), and the
 metrics. With ``angular_weight`` 0 (the default) the simulator's body rates and semicircular
-canals feed nothing and are left out. The per-particle translational channel costs about 14 %
-of the swarm's throughput against ``'paper'`` (``bench/fitness_throughput.py``).
+canals feed nothing and are left out. The per-particle translational channel costs about 10 %
+of the swarm's throughput against ``'paper'`` (CPU time of one thread on fig6, 100 Hz and
+1 kHz, single and multi-occupant; ``bench/fitness_throughput.py --gravity-mode paper``).
 """
 
 from dataclasses import dataclass, field, fields, replace
