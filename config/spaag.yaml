@@ -1,6 +1,7 @@
 # The paper's three-occupant self-propelled anti-aircraft gun (SPAAG) simulator (section 4):
-# driver, commander and gunner in one cabin on the default mid-size platform. Filter parameters
-# not given here keep their defaults (the values of config/washout.yaml).
+# driver, commander and gunner in one cabin on the default mid-size platform, with the default
+# cueing of config/washout.yaml (the filter block below repeats it: a parameter file stands
+# alone, for the nodes and for the offline tools alike).
 #
 # The paper gives no positions; these are plausible for a tracked SPAAG about 6.5 m long with
 # the CG near mid-length, 0.9 m above the ground: the driver low in the front-left hull, the
@@ -11,6 +12,49 @@
 /**:
   ros__parameters:
     washout_position: [0.8, 0.0, 0.0]     # the common washout position (platform centre)
+
+    # The complete classical washout (eqs. 1-4; washout_ros/core/washout.py). Per axis [x, y, z]
+    # unless stated. Gravity handling and pivot (README, "Decisions where the paper is loose"):
+    gravity_mode: reid_nahon    # paper: the linear form of eqs. 1-4 (cues a vehicle's tilt twice)
+    pivot_mode: washout_point   # paper: the platform rotates about its own centre (step 5)
+    # HOW THESE VALUES WERE TUNED: `python bench/tune_default.py --evals 2500 --seed 2` (the
+    # package's simulate() and ACPSO) on fig6 and the bundled realistic manoeuvres launch_brake,
+    # lane_change and slalom_rough, with this cabin and the SPAAG's (drive task). Objective: the
+    # worst plus half the mean of the driver's specific-force MSE ratio to a platform standing
+    # still, plus penalties for angular-velocity error above standing still's, for the limits
+    # cutting more than 2 % of any manoeuvre, and for a design envelope (5 m/s^2 braking, then
+    # ISO 4138 steady cornering with its yaw rate) leaving the workspace. Tilt rate at most
+    # 4 deg/s (Groen & Bles 2004: up to about 3 deg/s goes unnoticed; the paper's ref. 16
+    # uses 5). The held-out manoeuvres (double_lane_change, brake_in_curve, motorway_rough)
+    # were never seen; bench/cueing_quality.py reports both. The classical Reid & Nahon tuning
+    # this replaced (scales 0.6, translational high-pass at 2.5 rad/s, 3 deg/s tilt) was worse
+    # than standing still on the lane change and the slalom.
+    translation:
+      scale: [0.1059, 0.1, 0.5871]
+      cutoff_rad_s: [1.0, 4.309, 4.316]    # omega_n of the 2nd-order high-pass (eq. 1); x: the
+                                            # tuner's 0.3 sat on its bound where fidelity is
+                                            # flat; 1.0 feels the same (to 1e-3 of the ratio)
+                                            # with 0.03 m peak surge on fig6 instead of 0.2 m
+      damping_ratio: [1.0, 1.0, 1.0]
+      break_rad_s: [0.1, 0.1, 0.1]         # omega_b of the 1st-order high-pass (eq. 1);
+                                            # the tuner's 0.077, rounded up so that a 10 s
+                                            # bag can be evaluated
+      limit_m_s2: [0.3579, 0.3362, 5.943]  # soft input limit L tanh(u/L) (0: none)
+    tilt:                                   # tilt coordination, [x -> pitch, y -> roll]
+      scale: [0.2467, 0.1556]              # gain on the low-passed specific force
+      cutoff_rad_s: [6.84, 8.0]            # 2nd-order low-pass (eq. 2)
+      damping_ratio: [1.0, 1.0]
+      max_angle_rad: [0.1908, 0.1889]      # about 11 deg
+      max_rate_rad_s: [0.04032, 0.06981]   # 2.3 and 4.0 deg/s
+      max_acceleration_rad_s2: [0.5555, 0.6981]   # 32 and 40 deg/s^2
+    rotation:                               # [roll, pitch, yaw] rates
+      scale: [1.0, 0.892, 0.0007067]       # yaw is left to the visuals (see README)
+      cutoff_rad_s: [0.6207, 3.999, 2.699] # 2nd-order high-pass (eq. 4)
+      damping_ratio: [1.0, 1.0, 1.0]
+      limit_rad_s: [0.5619, 0.5387, 0.02]  # soft input limit L tanh(u/L) (0: none)
+    transfer:
+      angular_acceleration_cutoff_hz: 20.0  # band-limited derivative of the gyro (eq. 5)
+
     cabin:
       platform_centre_m: [0.8, 0.0, 0.0]
     occupants:

@@ -28,9 +28,14 @@
     # than standing still on the lane change and the slalom.
     translation:
       scale: [0.1059, 0.1, 0.5871]
-      cutoff_rad_s: [0.3, 4.309, 4.316]    # omega_n of the 2nd-order high-pass (eq. 1)
+      cutoff_rad_s: [1.0, 4.309, 4.316]    # omega_n of the 2nd-order high-pass (eq. 1); x: the
+                                            # tuner's 0.3 sat on its bound where fidelity is
+                                            # flat; 1.0 feels the same (to 1e-3 of the ratio)
+                                            # with 0.03 m peak surge on fig6 instead of 0.2 m
       damping_ratio: [1.0, 1.0, 1.0]
-      break_rad_s: [0.07682, 0.07682, 0.07682]   # omega_b of the 1st-order high-pass (eq. 1)
+      break_rad_s: [0.1, 0.1, 0.1]         # omega_b of the 1st-order high-pass (eq. 1);
+                                            # the tuner's 0.077, rounded up so that a 10 s
+                                            # bag can be evaluated
       limit_m_s2: [0.3579, 0.3362, 5.943]  # soft input limit L tanh(u/L) (0: none)
     tilt:                                   # tilt coordination, [x -> pitch, y -> roll]
       scale: [0.2467, 0.1556]              # gain on the low-passed specific force

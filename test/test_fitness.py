@@ -6,7 +6,8 @@ import numpy as np
 from numpy.testing import assert_allclose
 import pytest
 
-from washout_ros.core.chain import load_config, simulate
+from washout_ros.core.chain import load_config as load_shipped_config
+from washout_ros.core.chain import simulate
 from washout_ros.core.config import default_config_path
 from washout_ros.core.errors import ConfigError, InputError
 from washout_ros.core.fitness import (
@@ -22,7 +23,20 @@ from washout_ros.core.lti import ContinuousSystem, DiscretizationCache, ss_run
 from washout_ros.core.platform import leg_lengths
 from washout_ros.core.scenarios import make_scenario
 from washout_ros.core.vestibular import VestibularModel
-from washout_ros.core.washout import GRAVITY_MODES, PIVOT_MODES, translation_system
+from washout_ros.core.washout import (
+    GRAVITY_MODES,
+    PIVOT_MODES,
+    translation_system,
+    WashoutParameters,
+)
+
+
+def load_config(path=None):
+    """A shipped config with the classical washout tuning (``WashoutParameters()``): the
+    fitness's mechanics (limits reached, modes that differ) are tested on the tuning they were
+    built around; the tuned defaults use soft limits that keep the platform off its limits."""
+    config = load_shipped_config(path)
+    return dataclasses.replace(config, washout=WashoutParameters())
 
 
 @pytest.fixture(scope='module')

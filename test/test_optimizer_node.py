@@ -34,7 +34,7 @@ def bags():
         paths = []
         for name in ('fig6', 'lane_change'):
             paths.append(os.path.join(tmp, name))
-            write_scenario_bag(paths[-1], name, 50.0, 6.0)
+            write_scenario_bag(paths[-1], name, 50.0, 12.0)
         yield paths
 
 

@@ -28,13 +28,16 @@ import scipy.signal
 from washout_ros.core.chain import load_config, simulate
 from washout_ros.core.config import default_config_path
 from washout_ros.core.scenarios import make_scenario
+from washout_ros.core.washout import WashoutParameters
 
 G = 9.80665
 
 
 @pytest.fixture(scope='module')
 def spaag():
-    return load_config(default_config_path('spaag.yaml'))
+    # the law and the premise are tested on the classical tuning (WashoutParameters()): the
+    # shipped default's soft input limits make the chain non-linear
+    return replace(load_config(default_config_path('spaag.yaml')), washout=WashoutParameters())
 
 
 def _heads(cfg):

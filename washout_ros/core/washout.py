@@ -102,12 +102,13 @@ def _vec(n, *values):
 class WashoutParameters:
     """Parameters of the classical washout, per axis.
 
-    Defaults: tuned by ``bench/tune_default.py`` for the default platform
-    (``PlatformGeometry.default()``) on ``fig6`` and the bundled realistic manoeuvres, with
-    the tilt rate at most 4 deg/s, the limits cutting at most 2 % of any manoeuvre and a
-    design envelope of sustained braking and cornering inside the workspace; the classical
-    form (Reid & Nahon 1985, UTIAS Report 296; Nahon & Reid 1990, J. Guidance 13(2)):
-    critically damped filters, gains below one. README, "What the occupants feel".
+    Defaults: the classical tuning (Reid & Nahon 1985, UTIAS Report 296; Nahon & Reid 1990,
+    J. Guidance 13(2)) in the form used for ground-vehicle simulators (Stahl et al. 2014, the
+    paper's ref. 7): critically damped filters, gains 0.6, tilt at 3 deg/s and 10 deg/s^2,
+    no soft limits, Reid & Nahon gravity. A tuning belongs to a platform and its workspace:
+    the shipped configuration (``config/washout.yaml``, which ``config/spaag.yaml`` repeats)
+    carries the default tuned by ``bench/tune_default.py`` for the default platform, which on
+    the bundled manoeuvres beats this one (README, "What the occupants feel").
 
     Attributes
     ----------
@@ -136,22 +137,22 @@ class WashoutParameters:
         ``'paper'`` (the literal step 5: the platform rotates about its own centre)
     """
 
-    # Tuned by bench/tune_default.py (README, "What the occupants feel"); config/washout.yaml
-    # holds the same values.
-    translation_scale: np.ndarray = _vec(3, 0.1059, 0.1, 0.5871)
-    translation_cutoff_rad_s: np.ndarray = _vec(3, 0.3, 4.309, 4.316)
+    # The classical, platform-agnostic tuning; the shipped configs carry the tuned default of
+    # the default platform (class doc).
+    translation_scale: np.ndarray = _vec(3, 0.6, 0.6, 0.6)
+    translation_cutoff_rad_s: np.ndarray = _vec(3, 2.5, 2.5, 4.0)
     translation_damping_ratio: np.ndarray = _vec(3, 1.0, 1.0, 1.0)
-    translation_break_rad_s: np.ndarray = _vec(3, 0.07682, 0.07682, 0.07682)
-    tilt_cutoff_rad_s: np.ndarray = _vec(2, 6.84, 8.0)
+    translation_break_rad_s: np.ndarray = _vec(3, 0.25, 0.25, 0.4)
+    tilt_cutoff_rad_s: np.ndarray = _vec(2, 2.0, 2.0)
     tilt_damping_ratio: np.ndarray = _vec(2, 1.0, 1.0)
-    tilt_max_angle_rad: np.ndarray = _vec(2, 0.1908, 0.1889)
-    tilt_max_rate_rad_s: np.ndarray = _vec(2, 0.04032, 0.06981)
-    translation_limit: np.ndarray = _vec(3, 0.3579, 0.3362, 5.943)
-    rotation_limit: np.ndarray = _vec(3, 0.5619, 0.5387, 0.02)
-    tilt_scale: np.ndarray = _vec(2, 0.2467, 0.1556)
-    tilt_max_acceleration_rad_s2: np.ndarray = _vec(2, 0.5555, 0.6981)
-    rotation_scale: np.ndarray = _vec(3, 1.0, 0.892, 0.0007067)
-    rotation_cutoff_rad_s: np.ndarray = _vec(3, 0.6207, 3.999, 2.699)
+    tilt_max_angle_rad: np.ndarray = _vec(2, 0.2618, 0.2618)
+    tilt_max_rate_rad_s: np.ndarray = _vec(2, 0.05236, 0.05236)
+    translation_limit: np.ndarray = _vec(3, 0.0, 0.0, 0.0)
+    rotation_limit: np.ndarray = _vec(3, 0.0, 0.0, 0.0)
+    tilt_scale: np.ndarray = _vec(2, 0.6, 0.6)
+    tilt_max_acceleration_rad_s2: np.ndarray = _vec(2, 0.1745, 0.1745)
+    rotation_scale: np.ndarray = _vec(3, 0.6, 0.6, 0.6)
+    rotation_cutoff_rad_s: np.ndarray = _vec(3, 1.0, 1.0, 1.0)
     rotation_damping_ratio: np.ndarray = _vec(3, 1.0, 1.0, 1.0)
     angular_acceleration_cutoff_hz: float = 20.0
     gravity_m_s2: float = STANDARD_GRAVITY
@@ -301,11 +302,20 @@ _N_OUT = 23
 @numba.njit(cache=True, inline='always')
 def _braked_rate(error, rate, rate_max, acc_max, h):
     # The rate toward the target: no faster than rate_max, than the rate it can still brake
-    # from within the error at acc_max (sqrt(2 a |e|)) or than reaches the target in one step;
-    # within acc_max * h of the previous rate, so the angular acceleration never exceeds acc_max.
-    mag = min(rate_max, math.sqrt(2.0 * acc_max * abs(error)), abs(error) / h)
+    # from within the error at acc_max, or than reaches the target in one step; within
+    # acc_max * h of the previous rate, so the angular acceleration never exceeds acc_max. The
+    # braking rate of a discrete step h, sqrt((a h / 2)^2 + 2 a |e|) - a h / 2, stops on the
+    # target where the continuous sqrt(2 a |e|) would overshoot it by about rate * h / 2.
+    half = 0.5 * acc_max * h
+    mag = min(rate_max, math.sqrt(half * half + 2.0 * acc_max * abs(error)) - half,
+              abs(error) / h)
     wanted = mag if error >= 0.0 else -mag
     return min(max(wanted, rate - acc_max * h), rate + acc_max * h)
+
+
+@numba.njit(cache=True, inline='always')
+def _inside(limit, margin):
+    return limit - margin if margin < 0.01 * limit else limit
 
 
 @numba.njit(cache=True, inline='always')
@@ -323,8 +333,14 @@ def tilt_update(lp_x, lp_y, gravity, tilt_max, tilt_rate_max, tilt_acc_max, h, t
     cp = np.cos(pitch_target)
     sr = min(max(lp_y / (gravity * cp), -1.0), 1.0)
     roll_target = np.arcsin(sr)
-    roll_target = min(max(roll_target, -tilt_max[1]), tilt_max[1])
-    pitch_target = min(max(pitch_target, -tilt_max[0]), tilt_max[0])
+    # A braking tilt lands within acc h^2 / 8 past its target (its last step cannot always be
+    # a whole deceleration step): aim that much inside the angle limit. Where that is not small
+    # (a huge acceleration limit, a long interval) the step lands exactly or the clip below
+    # catches it.
+    roll_max = _inside(tilt_max[1], 0.125 * tilt_acc_max[1] * h * h)
+    pitch_max = _inside(tilt_max[0], 0.125 * tilt_acc_max[0] * h * h)
+    roll_target = min(max(roll_target, -roll_max), roll_max)
+    pitch_target = min(max(pitch_target, -pitch_max), pitch_max)
     if h <= 0.0:
         tilt_rate[0] = 0.0
         tilt_rate[1] = 0.0
@@ -333,8 +349,12 @@ def tilt_update(lp_x, lp_y, gravity, tilt_max, tilt_rate_max, tilt_acc_max, h, t
                                 tilt_acc_max[1], h)
     tilt_rate[1] = _braked_rate(pitch_target - tilt[1], tilt_rate[1], tilt_rate_max[0],
                                 tilt_acc_max[0], h)
-    tilt[0] += tilt_rate[0] * h
-    tilt[1] += tilt_rate[1] * h
+    # never past the angle limit, even after a long interval (a stamp gap) left a rate behind
+    for i in range(2):
+        limit = tilt_max[1 - i]
+        moved = min(max(tilt[i] + tilt_rate[i] * h, -limit), limit)
+        tilt_rate[i] = (moved - tilt[i]) / h
+        tilt[i] = moved
 
 
 @numba.njit(cache=True, inline='always')
