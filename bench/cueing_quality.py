@@ -54,6 +54,7 @@ CLASSICAL = dict(translation_scale=[0.6, 0.6, 0.6], translation_cutoff_rad_s=[2.
                  tilt_max_rate_rad_s=[0.05236, 0.05236], tilt_scale=[0.6, 0.6],
                  tilt_max_acceleration_rad_s2=[1e6, 1e6], rotation_scale=[0.6, 0.6, 0.6],
                  rotation_cutoff_rad_s=[1.0, 1.0, 1.0], rotation_damping_ratio=[1.0, 1.0, 1.0],
+                 translation_limit=[0.0, 0.0, 0.0], rotation_limit=[0.0, 0.0, 0.0],
                  gravity_mode='paper', pivot_mode='paper')
 
 
