@@ -38,9 +38,9 @@ from visualization_msgs.msg import Marker, MarkerArray
 __all__ = [
     'stamp_to_ns', 'set_stamp', 'finite', 'imu_to_arrays', 'euler_to_quaternion',
     'quaternion_to_euler', 'pose_to_array', 'twist_to_rates', 'joint_state_to_arrays',
-    'diagnostic_array', 'platform_markers', 'DIAGNOSTIC_LEVELS',
+    'diagnostic_array', 'diagnostic_values', 'platform_markers', 'DIAGNOSTIC_LEVELS',
     'ImuWriter', 'PoseWriter', 'TwistWriter', 'JointStateWriter', 'imu_from_bytes',
-    'pose_from_bytes', 'joint_state_from_bytes',
+    'pose_from_bytes', 'joint_state_from_bytes', 'Float64ArrayWriter', 'ordered_by_names',
 ]
 
 _NS = 1_000_000_000
@@ -210,6 +210,11 @@ def diagnostic_array(stamp_ns, statuses):
         st.values = [KeyValue(key=str(k), value=_format(v)) for k, v in values.items()]
         msg.status.append(st)
     return msg
+
+
+def diagnostic_values(msg):
+    """``[(status name, {key: value})]`` of a ``DiagnosticArray`` (values as text)."""
+    return [(st.name, {kv.key: kv.value for kv in st.values}) for st in msg.status]
 
 
 # ------------------------------------------------------------------------------------------
@@ -426,6 +431,36 @@ class JointStateWriter:
         self._nd.pack_into(buf, self._position, *positions)
         self._nd.pack_into(buf, self._velocity, *velocities)
         return bytes(buf)
+
+
+class Float64ArrayWriter:
+    """Serialized ``std_msgs/Float64MultiArray`` of ``n`` values with an empty layout.
+
+    The message ``forward_command_controller`` (ros2_control's position, velocity and effort
+    controllers) takes on its ``~/commands`` topic: ``data[i]`` is the command of the
+    controller's ``joints[i]``, ``layout`` is ignored (``dim`` empty, ``data_offset`` 0).
+    """
+
+    def __init__(self, n):
+        b = _CdrBuilder()
+        b.u32(0)                     # layout.dim: empty sequence
+        b.u32(0)                     # layout.data_offset
+        b.u32(n)
+        self._data = b.doubles([0.0] * n) if n else len(b.buf)
+        self._template = bytes(b.finish())
+        self._nd = struct.Struct(f'<{n}d')
+
+    def pack(self, values):
+        buf = bytearray(self._template)
+        self._nd.pack_into(buf, self._data, *values)
+        return bytes(buf)
+
+
+def ordered_by_names(values, names, order):
+    """``values`` (one per name of ``names``) rearranged in the order of ``order`` (a
+    permutation of ``names``, e.g. a controller's joint list)."""
+    index = {n: i for i, n in enumerate(names)}
+    return [values[index[n]] for n in order]
 
 
 _3D = struct.Struct('<3d')

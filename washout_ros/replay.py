@@ -214,12 +214,18 @@ def metrics(result):
 
 
 def atomic_write(path, data):
-    """Write ``data`` (bytes or str) to ``path`` through a temporary file and ``os.replace``."""
+    """Write ``data`` (bytes or str) to ``path`` through a temporary file and ``os.replace``;
+    the file's mode follows the umask."""
     path = Path(path)
     if isinstance(data, str):
         data = data.encode('utf-8')
     fd, tmp = tempfile.mkstemp(prefix=f'.{path.name}.', suffix='.tmp', dir=path.parent)
     try:
+        # mkstemp creates 0600; the result is an ordinary file, so it gets the mode open()
+        # would give it: 0666 less the umask (0644 under umask 022)
+        umask = os.umask(0o022)
+        os.umask(umask)
+        os.fchmod(fd, 0o666 & ~umask)
         with os.fdopen(fd, 'wb') as fh:
             fh.write(data)
         os.replace(tmp, path)

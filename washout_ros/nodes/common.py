@@ -40,9 +40,11 @@ and never replays stale samples.
 
 import array
 from dataclasses import dataclass
+import difflib
 import gc
 import math
 import os
+import signal
 import sys
 
 import numpy as np
@@ -64,8 +66,15 @@ from rclpy.qos import (
     QoSProfile,
     ReliabilityPolicy,
 )
+from rclpy.signals import SignalHandlerOptions
+import yaml
 
-from washout_ros.core.config import PLATFORM_PARAMETER_NAMES, WASHOUT_PARAMETER_NAMES
+from washout_ros.core.config import (
+    default_config_path,
+    flatten,
+    PLATFORM_PARAMETER_NAMES,
+    WASHOUT_PARAMETER_NAMES,
+)
 from washout_ros.core.errors import ConfigError, WashoutError
 from washout_ros.core.platform import PlatformGeometry
 from washout_ros.core.washout import WashoutParameters
@@ -73,8 +82,11 @@ from washout_ros.core.washout import WashoutParameters
 __all__ = [
     'Spec', 'declare', 'values', 'check_specs', 'validator', 'DropCounter', 'run',
     'make_executor', 'spin_until_shutdown',
-    'SENSOR_QOS', 'STREAM_QOS', 'LOW_RATE_QOS', 'MARKER_QOS', 'COMMAND_QOS',
-    'washout_specs', 'platform_specs', 'OPTIONAL_DOUBLE_ARRAY',
+    'SENSOR_QOS', 'STREAM_QOS', 'LOW_RATE_QOS', 'MARKER_QOS', 'COMMAND_QOS', 'COMMAND_OUT_QOS',
+    'washout_specs', 'platform_specs', 'OPTIONAL_DOUBLE_ARRAY', 'ShutdownSignals',
+    'init_or_exit', 'with_default_params', 'report_undeclared', 'parameter_help',
+    'print_help_if_asked', 'ConfigConsensus', 'EXIT_CONFIG', 'ros_arguments',
+    'check_params_file',
 ]
 
 RCLError = rclpy_implementation.RCLError
@@ -97,6 +109,12 @@ MARKER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
 COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                          reliability=ReliabilityPolicy.BEST_EFFORT,
                          durability=DurabilityPolicy.VOLATILE)
+#: Length commands to ros2_control: what ``forward_command_controller`` subscribes with
+#: (``rclcpp::SystemDefaultsQoS``: reliable, volatile, keep last 10). A stale command is never
+#: worth replaying, so nothing is kept for late joiners.
+COMMAND_OUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                             reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.VOLATILE)
 
 #: Default of a :class:`Spec` that is optional: a typed double array without a value.
 OPTIONAL_DOUBLE_ARRAY = Parameter.Type.DOUBLE_ARRAY
@@ -357,47 +375,361 @@ def platform_specs():
 
 
 # ------------------------------------------------------------------------------------------
-# main
+# Configuration shared between nodes
 # ------------------------------------------------------------------------------------------
 
-def make_executor(context=None):
-    """The executor the nodes spin in: ``WASHOUT_ROS_EXECUTOR`` = ``events`` (default) or
-    ``single``.
+def _config_text(value):
+    value = _python(value)
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return '[' + ', '.join(_config_text(v) for v in value) + ']'
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
 
-    rclpy's ``EventsExecutor`` (``rclpy.experimental``, in Jazzy) dispatches in C++; the
-    ``SingleThreadedExecutor`` rebuilds its wait set in Python for every callback, which costs
-    more than the whole cueing step (see ``bench/live_graph.py``). ``single`` is the fallback
-    for an rclpy without it, or to rule the executor out when chasing a problem.
+
+class ConfigConsensus:
+    """What this node's configuration shares with the other nodes of the graph, compared.
+
+    Several nodes hold copies of the same configuration: the platform geometry
+    (``inverse_kinematics``, ``sensation_evaluator``), ``cabin.platform_centre_m``, gravity
+    and the derivative corner (``washout_filter``, ``sensation_evaluator``), the rate
+    (``vehicle_model``, ``inverse_kinematics``). Started with different parameter files, they
+    would each work and the fidelity they report would be wrong without a word. So each node
+    publishes its copies on ``diagnostics`` (status ``<node>: configuration``, keys
+    ``config.<parameter>``), reads the other nodes' statuses there, and reports WARN naming
+    every parameter on which another node of the same namespace holds another value.
     """
-    kwargs = {} if context is None else {'context': context}
-    if os.environ.get('WASHOUT_ROS_EXECUTOR', 'events') == 'events':
-        try:
-            from rclpy.experimental import EventsExecutor
-        except ImportError:
-            pass
+
+    PREFIX = 'config.'
+
+    def __init__(self, node, shared):
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        self._name = node.get_name()
+        self.own = {self.PREFIX + k: _config_text(v) for k, v in sorted(shared.items())}
+        self.heard = set()
+        #: ``{(other node, parameter): (value here, value there)}``
+        self.disagreements = {}
+        self._sub = node.create_subscription(DiagnosticArray, 'diagnostics', self._on_diagnostics,
+                                             LOW_RATE_QOS)
+
+    def update(self, shared):
+        """New values of (some of) this node's shared parameters (after a set)."""
+        changed = set()
+        for k, v in shared.items():
+            text = _config_text(v)
+            if self.own.get(self.PREFIX + k) != text:
+                self.own[self.PREFIX + k] = text
+                changed.add(k)
+        # what was compared against the old values is compared again at the next message
+        if changed:
+            self.disagreements = {key: v for key, v in self.disagreements.items()
+                                  if key[1] not in changed}
+
+    def _on_diagnostics(self, msg):
+        from washout_ros import conversions as cv
+
+        for name, values in cv.diagnostic_values(msg):
+            if not name.endswith(': configuration'):
+                continue
+            other = name.split(':', 1)[0]
+            if other == self._name:
+                continue
+            self.heard.add(other)
+            for key, theirs in values.items():
+                mine = self.own.get(key)
+                if mine is None:
+                    continue
+                parameter = key[len(self.PREFIX):]
+                if mine != theirs:
+                    self.disagreements[other, parameter] = (mine, theirs)
+                else:
+                    self.disagreements.pop((other, parameter), None)
+
+    def status(self):
+        """A ``(name, level, message, hardware_id, values)`` status for ``diagnostics``."""
+        if self.disagreements:
+            level = 'warn'
+            message = 'configuration differs from other nodes: ' + '; '.join(
+                f'{p} is {mine} here, {theirs} on {other}'
+                for (other, p), (mine, theirs) in sorted(self.disagreements.items()))
+        elif self.heard:
+            level, message = 'ok', 'same configuration as ' + ', '.join(sorted(self.heard))
         else:
-            return EventsExecutor(**kwargs)
-    return SingleThreadedExecutor(**kwargs)
+            level, message = 'ok', 'no other node of the graph heard yet'
+        values = dict(self.own)
+        values['disagreements'] = len(self.disagreements)
+        return (f'{self._name}: configuration', level, message, 'washout_ros', values)
 
 
-def spin_until_shutdown(executor, condition=None):
-    """Spin until the context shuts down (Ctrl-C, SIGTERM) or ``condition()`` holds.
+# ------------------------------------------------------------------------------------------
+# Start-up: arguments, parameter files, help
+# ------------------------------------------------------------------------------------------
 
-    ``spin_once`` in a loop rather than ``spin()``: the EventsExecutor's ``spin()`` of this
-    rclpy neither dispatches timers nor returns on SIGTERM. A callback that was already due when
-    the signal came may fail on its invalidated publisher; that is the shutdown, not an error.
+#: Exit code of a start-up error (a parameter file, value or type that cannot work).
+EXIT_CONFIG = 2
+
+# ROS arguments that take a value (rcl's arguments.c), besides -p and --params-file
+_ROS_VALUE_FLAGS = {'-r', '--remap', '-e', '--enclave', '--log-level', '--log-config-file',
+                    '--log-file-name'}
+
+
+def ros_arguments(argv):
+    """``(overrides, params_files)`` given in the ``--ros-args`` sections of ``argv``.
+
+    ``overrides``: ``[(node or None, name, text)]`` of every ``-p [node:]name:=value``;
+    ``params_files``: the ``--params-file`` paths, in order.
     """
-    while rclpy.ok() and not (condition is not None and condition()):
+    overrides, files = [], []
+    inside = False
+    items = list(argv[1:])
+    i = 0
+    while i < len(items):
+        a = items[i]
+        i += 1
+        if a == '--ros-args':
+            inside = True
+        elif a == '--':
+            inside = False
+        elif inside and a in ('-p', '--param') and i < len(items):
+            rule = items[i]
+            i += 1
+            lhs, sep, value = rule.partition(':=')
+            if not sep:
+                continue
+            node, _, name = lhs.rpartition(':')
+            overrides.append((node or None, name, value))
+        elif inside and a == '--params-file' and i < len(items):
+            files.append(items[i])
+            i += 1
+        elif inside and a in _ROS_VALUE_FLAGS:
+            i += 1
+    return overrides, files
+
+
+def _check_parameter_tree(tree, where):
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            reason = _check_parameter_tree(value, f'{where}.{key}')
+            if reason:
+                return reason
+        elif isinstance(value, list):
+            kinds = {type(v) for v in value}
+            if any(isinstance(v, (dict, list)) for v in value) or len(kinds) > 1 and \
+                    kinds != {int, float}:
+                return (f'{where}.{key} must be a list of values of one type (a double array '
+                        'needs a decimal point on every element: 1.0, not 1)')
+    return None
+
+
+def check_params_file(path):
+    """Reason (one line) why ``path`` cannot be a ROS 2 parameter file, or None.
+
+    The checks rcl would make, made first so that the user gets one line instead of rcl's
+    error log and rclpy's traceback: the file exists and is readable, is YAML, maps node
+    names to ``ros__parameters`` mappings, and its lists hold values of one type.
+    """
+    if not os.path.exists(path):
+        return f'parameter file {path} does not exist'
+    if os.path.isdir(path):
+        return f'parameter file {path} is a directory'
+    try:
+        with open(path, encoding='utf-8') as fh:
+            doc = yaml.safe_load(fh)
+    except (OSError, UnicodeDecodeError) as exc:
+        return f'cannot read parameter file {path}: {exc}'
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, 'problem_mark', None)
+        where = f' at line {mark.line + 1}, column {mark.column + 1}' if mark else ''
+        return f'parameter file {path} is not valid YAML{where}'
+    if doc is None:
+        return None
+    if not isinstance(doc, dict):
+        return f'parameter file {path} must map node names to ros__parameters'
+    for section, body in doc.items():
+        if not isinstance(body, dict) or not isinstance(body.get('ros__parameters'), dict):
+            return (f'parameter file {path}: section {section!r} must hold a '
+                    '"ros__parameters:" mapping')
+        reason = _check_parameter_tree(body['ros__parameters'], f'{section}')
+        if reason:
+            return f'parameter file {path}: {reason}'
+    return None
+
+
+def _rcl_reason(exc):
+    text = ' '.join(str(exc).split())
+    return text.split(', at /')[0]
+
+
+def init_or_exit(argv, prog, context=None):
+    """``rclpy.init`` without rclpy's signal handlers (:class:`ShutdownSignals`).
+
+    A parameter file that cannot be used, or ROS arguments rcl refuses, are reported in one
+    line on stderr; returns False then (the caller exits with :data:`EXIT_CONFIG`).
+    """
+    for path in ros_arguments(argv)[1]:
+        reason = check_params_file(path)
+        if reason is not None:
+            print(f'{prog}: {reason}', file=sys.stderr)
+            return False
+    try:
+        rclpy.init(args=argv, context=context,
+                   signal_handler_options=SignalHandlerOptions.NO)
+    except (RCLError, RuntimeError, ValueError) as exc:
+        print(f'{prog}: {_rcl_reason(exc)}', file=sys.stderr)
+        return False
+    return True
+
+
+def with_default_params(argv):
+    """``argv`` with the bundled ``config/washout.yaml`` as the first parameter file.
+
+    A node started without a parameter file then runs on the same values as the launch file
+    and ``washout_graph``; a file given on the command line comes after it and overrides it
+    (ROS applies parameter files in order).
+    """
+    argv = list(argv)
+    try:
+        path = default_config_path()
+    except WashoutError:
+        return argv
+    return argv[:1] + ['--ros-args', '--params-file', path, '--'] + argv[1:]
+
+
+def _close_matches(name, value, declared, descriptions):
+    found = difflib.get_close_matches(name, sorted(declared), n=3, cutoff=0.4)
+    # a value that one parameter documents as a choice (``-p mode:=cmd_vel`` for source)
+    quoted = f"'{value}'"
+    for other in sorted(declared):
+        if quoted in descriptions.get(other, '') and other not in found:
+            found.append(other)
+    return found
+
+
+def _node_sections(node):
+    name = node.get_name()
+    full = node.get_fully_qualified_name()
+    return {name, '/' + name, full, full.lstrip('/')}
+
+
+def report_undeclared(nodes, argv):
+    """Warn about every parameter given to ``nodes`` that none of them declares.
+
+    ROS silently drops an override of a parameter the node never declares, so a typo or a
+    wrong name (``-p mode:=cmd_vel`` where the parameter is ``source``) would leave the node
+    on its default without a word. Checked: each ``-p`` override (without a node prefix: by
+    any of ``nodes``; with one, by that node) and the entries of each parameter file's section
+    for the node by name (the ``/**`` sections are shared by every node and hold other nodes'
+    parameters, so they are not checked). Returns the warnings.
+    """
+    overrides, files = ros_arguments(argv)
+    declared = {}
+    descriptions = {}
+    for n in nodes:
+        names = set(n.list_parameters([], 0).names)
+        declared[n.get_name()] = names
+        for p in names:
+            d = n.describe_parameter(p)
+            descriptions[p] = d.description
+    everything = set().union(*declared.values()) if declared else set()
+    warnings = []
+
+    def warn(node, name, value, source, scope):
+        if name in scope or name.startswith('qos_overrides.'):
+            return
+        hint = _close_matches(name, value, scope, descriptions)
+        text = (f'parameter {name!r} ({source}) is not a parameter of {node} and is ignored'
+                + (f'; did you mean {", ".join(hint)}?' if hint else '')
+                + ' (--help lists the parameters)')
+        warnings.append(text)
+
+    for target, name, value in overrides:
+        if target is None:
+            warn('/'.join(sorted(declared)), name, value, f'-p {name}:={value}', everything)
+        elif target.lstrip('/').rsplit('/', 1)[-1] in declared:
+            short = target.lstrip('/').rsplit('/', 1)[-1]
+            warn(short, name, value, f'-p {target}:{name}:={value}', declared[short])
+    for path in files:
         try:
-            executor.spin_once(timeout_sec=0.1)
-        except RCLError:
-            if rclpy.ok():
-                raise
-            break
+            with open(path, encoding='utf-8') as fh:
+                doc = yaml.safe_load(fh) or {}
+        except (OSError, yaml.YAMLError):
+            continue
+        for n in nodes:
+            for section in _node_sections(n) & set(doc):
+                body = doc[section].get('ros__parameters') or {}
+                for name, value in flatten(body).items():
+                    warn(n.get_name(), name, value, f'section {section} of {path}',
+                         declared[n.get_name()])
+    if nodes:
+        logger = nodes[0].get_logger()
+        for text in warnings:
+            logger.warning(text)
+    return warnings
 
 
-def print_help_if_asked(args, doc):
-    """True (after printing ``doc``) if the non-ROS arguments ask for ``-h``/``--help``.
+def _range_text(s):
+    if s.low is None and s.high is None:
+        return ''
+    low = -math.inf if s.low is None else s.low
+    high = math.inf if s.high is None else s.high
+    return f'[{low:g}, {high:g}]'
+
+
+def _type_text(value):
+    if isinstance(value, Parameter.Type):
+        return {Parameter.Type.DOUBLE_ARRAY: 'double[]'}.get(value, str(value))
+    if isinstance(value, bool):
+        return 'bool'
+    if isinstance(value, int):
+        return 'int'
+    if isinstance(value, float):
+        return 'double'
+    if isinstance(value, str):
+        return 'string'
+    if isinstance(value, (list, tuple)):
+        inner = _type_text(value[0]) if value else 'double'
+        return f'{inner}[]'
+    return type(value).__name__
+
+
+def parameter_help(specs, node_name=None):
+    """The parameter list of ``--help``, generated from the specs the node declares.
+
+    Per parameter: name, type, default (the bundled ``config/washout.yaml``'s value where it
+    sets one, which is what the node starts with; else the code default), range (rclpy enforces
+    it at start-up and on every set), read-only, and the description with its unit.
+    """
+    try:
+        from washout_ros.core.config import load_parameters
+        bundled = load_parameters(default_config_path(), node_name)
+    except WashoutError:
+        bundled = {}
+    lines = ['Parameters (default: the bundled config/washout.yaml where it sets the '
+             'parameter, else the built-in value; ro: read-only at runtime):']
+    seen = set()
+    for s in specs:
+        if s.name in seen:
+            continue
+        seen.add(s.name)
+        if s.name in bundled:
+            default = f'{_config_text(bundled[s.name])} (config/washout.yaml)'
+        elif isinstance(s.default, Parameter.Type):
+            default = 'unset'
+        else:
+            default = _config_text(s.default)
+        type_text = _type_text(s.default)
+        if s.length is not None:
+            type_text = type_text.replace('[]', f'[{s.length}]')
+        extra = ', '.join(t for t in (_range_text(s), 'ro' if s.read_only else '') if t)
+        lines.append(f'  {s.name} ({type_text}) = {default}' + (f'  {extra}' if extra else ''))
+        lines.append(f'      {s.description}')
+    return '\n'.join(lines)
+
+
+def print_help_if_asked(args, doc, specs=None, node_name=None):
+    """True (after printing ``doc`` and the parameters of ``specs``) if the non-ROS arguments
+    ask for ``-h``/``--help``.
 
     A ROS node ignores arguments outside ``--ros-args``, so without this ``--help`` would start
     the node (and, for ``washout_graph``, drive a simulation) instead of explaining it.
@@ -414,38 +746,141 @@ def print_help_if_asked(args, doc):
     print(f'usage: ros2 run washout_ros {name} [--ros-args -p NAME:=VALUE ... '
           '--params-file FILE]\n')
     print((doc or '').strip())
+    if specs:
+        print()
+        print(parameter_help(specs, node_name))
     return True
 
 
-def run(factory, args=None):
-    """``rclpy.init``, build the node(s), spin until Ctrl-C or shutdown, clean up.
+# ------------------------------------------------------------------------------------------
+# Shutdown and main
+# ------------------------------------------------------------------------------------------
 
-    ``factory()`` returns a node or a list of nodes. A configuration error at start-up (a
-    :class:`WashoutError`, e.g. a geometry that cannot work, or a parameter out of its declared
-    range or of the wrong type) is printed without a traceback and gives exit code 2. ``-h`` or
-    ``--help`` prints the docstring of the factory's module and exits 0.
+#: Longest time the main loop waits for an event before it looks at the stop request, s.
+SPIN_TIMEOUT_S = 0.1
+
+
+class ShutdownSignals:
+    """SIGINT and SIGTERM as a request to stop, never as an exception.
+
+    rclpy's own handlers shut the context down inside the signal handler, then Python raises
+    ``KeyboardInterrupt`` wherever the main thread is. In a callback that the EventsExecutor
+    called from C++ that exception escapes through pybind11 and aborts the process
+    (``terminate called after throwing ... error_already_set``); elsewhere a callback that was
+    already due publishes on the dead context (``Failed to publish: publisher's context is
+    invalid``), and a second SIGINT (``ros2 launch`` sends one to the process group while the
+    terminal's Ctrl-C reaches it too) raises in the clean-up. So the nodes run with rclpy's
+    handlers off (``SignalHandlerOptions.NO``) and with these instead: the first signal sets
+    :attr:`signum`; the main loop sees it between two callbacks (within
+    :data:`SPIN_TIMEOUT_S`) and stops; later signals change nothing. Nodes are destroyed and
+    the context shut down only after the last callback has returned, so nothing publishes on
+    an invalid context, and summaries are printed with everything still valid.
     """
-    if print_help_if_asked(args, sys.modules[factory.__module__].__doc__):
+
+    def __init__(self):
+        self.signum = None
+
+    def install(self):
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, self._handler)
+        return self
+
+    def _handler(self, signum, frame):
+        if self.signum is None:
+            self.signum = signum
+
+    def __bool__(self):
+        return self.signum is not None
+
+
+def make_executor(context=None):
+    """The executor the nodes spin in: ``WASHOUT_ROS_EXECUTOR`` = ``events`` (default) or
+    ``single``.
+
+    rclpy's ``EventsExecutor`` (``rclpy.experimental``, in Jazzy) dispatches in C++; the
+    ``SingleThreadedExecutor`` rebuilds its wait set in Python for every callback, which costs
+    more than the whole cueing step (see ``bench/live_graph.py``). ``single`` is the fallback
+    for an rclpy without it, or to rule the executor out when chasing a problem. The
+    EventsExecutor aborted the process on Ctrl-C only because rclpy's signal handler raised
+    ``KeyboardInterrupt`` inside its C++ dispatch; :class:`ShutdownSignals` never raises, and
+    ``test/test_shutdown.py`` stops every executable by SIGINT (once, and twice 50 ms apart)
+    and SIGTERM with this executor.
+    """
+    kwargs = {} if context is None else {'context': context}
+    if os.environ.get('WASHOUT_ROS_EXECUTOR', 'events') == 'events':
+        try:
+            from rclpy.experimental import EventsExecutor
+        except ImportError:
+            pass
+        else:
+            return EventsExecutor(**kwargs)
+    return SingleThreadedExecutor(**kwargs)
+
+
+def spin_until_shutdown(executor, condition=None, stop=None, context=None):
+    """Spin until ``stop`` is set (:class:`ShutdownSignals`), the context shuts down, or
+    ``condition()`` holds.
+
+    ``spin_once`` in a loop rather than ``spin()``: the EventsExecutor's ``spin()`` of this
+    rclpy neither dispatches timers nor returns when the context shuts down. A callback that was
+    already due when someone else shut the context down may fail on its invalidated
+    publisher; that is the shutdown, not an error.
+    """
+    ok = rclpy.ok if context is None else context.ok
+    while ok() and not stop and not (condition is not None and condition()):
+        try:
+            executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
+        except RCLError:
+            if ok() and not stop:
+                raise
+            break
+
+
+def run(factory, args=None, specs=None, default_params=True, until=None):
+    """Start the node(s) of ``factory``, spin until Ctrl-C, SIGTERM or ``until(nodes)``, clean
+    up; returns the exit code.
+
+    - ``-h``/``--help``: the docstring of the factory's module and the parameters of ``specs``
+      (:func:`parameter_help`); exit 0.
+    - ``default_params``: the bundled ``config/washout.yaml`` is the first parameter file
+      (:func:`with_default_params`).
+    - A parameter file that cannot be used, ROS arguments rcl refuses, or a configuration
+      error at start-up (a :class:`WashoutError`: a geometry that cannot work, a parameter out
+      of its declared range or of the wrong type) are printed in one line without a traceback;
+      exit :data:`EXIT_CONFIG`.
+    - Parameters given but not declared are warned about (:func:`report_undeclared`).
+    - SIGINT (any number of times) and SIGTERM stop it cleanly (:class:`ShutdownSignals`);
+      exit 0.
+    """
+    argv = list(sys.argv if args is None else args)
+    prog = os.path.basename(argv[0]) if argv else 'node'
+    if print_help_if_asked(argv, sys.modules[factory.__module__].__doc__, specs):
         return 0
-    rclpy.init(args=args)
+    stop = ShutdownSignals().install()
+    if default_params:
+        argv = with_default_params(argv)
+    if not init_or_exit(argv, prog):
+        return EXIT_CONFIG
     nodes = []
+    code = 0
     try:
         built = factory()
         nodes = list(built) if isinstance(built, (list, tuple)) else [built]
+        report_undeclared(nodes, argv)
         # what the constructors allocated stays; later collections need not scan it
         gc.collect()
         gc.freeze()
         ex = make_executor()
         for n in nodes:
             ex.add_node(n)
-        spin_until_shutdown(ex)
+        spin_until_shutdown(ex, None if until is None else (lambda: until(nodes)), stop)
     except (WashoutError, ParameterException) as exc:
-        print(f'{sys.argv[0]}: {exc}', file=sys.stderr)
-        return 2
+        print(f'{prog}: {exc}', file=sys.stderr)
+        code = EXIT_CONFIG
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         for n in nodes:
             n.destroy_node()
         rclpy.try_shutdown()
-    return 0
+    return code

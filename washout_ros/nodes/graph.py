@@ -20,6 +20,7 @@ Examples::
 """
 
 import gc
+import os
 import sys
 import time
 
@@ -29,29 +30,39 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.parameter import Parameter
 
-from washout_ros.core.config import default_config_path
 from washout_ros.core.errors import WashoutError
-from washout_ros.nodes.common import make_executor, print_help_if_asked, spin_until_shutdown
+from washout_ros.nodes import (
+    inverse_kinematics,
+    sensation_evaluator,
+    vehicle_model,
+    washout_filter,
+)
+from washout_ros.nodes.common import (
+    EXIT_CONFIG,
+    init_or_exit,
+    make_executor,
+    print_help_if_asked,
+    report_undeclared,
+    ShutdownSignals,
+    spin_until_shutdown,
+    with_default_params,
+)
 from washout_ros.nodes.inverse_kinematics import InverseKinematicsNode
 from washout_ros.nodes.sensation_evaluator import SensationEvaluatorNode
 from washout_ros.nodes.vehicle_model import VehicleModelNode
 from washout_ros.nodes.washout_filter import WashoutFilterNode
 
-__all__ = ['main', 'build_graph', 'summary', 'with_default_params']
+__all__ = ['main', 'build_graph', 'summary', 'with_default_params', 'specs']
 
 #: After the scenario, how long the last samples may take to come through, s (wall clock:
 #: this is process control, not signal time).
 DRAIN_TIMEOUT_S = 3.0
 
 
-def with_default_params(argv):
-    """``argv`` with the bundled config as the first parameter file (later files override)."""
-    argv = list(argv)
-    try:
-        path = default_config_path()
-    except WashoutError:
-        return argv
-    return argv[:1] + ['--ros-args', '--params-file', path, '--'] + argv[1:]
+def specs():
+    """The parameters of the four nodes (a ``-p`` override applies to each that has it)."""
+    return (vehicle_model.SPECS + washout_filter.specs() + inverse_kinematics.specs()
+            + sensation_evaluator.specs())
 
 
 def build_graph(context=None):
@@ -84,32 +95,40 @@ def summary(nodes):
 
 
 def main(args=None):
-    if print_help_if_asked(args, __doc__):
+    argv = list(sys.argv if args is None else args)
+    prog = os.path.basename(argv[0]) if argv else 'washout_graph'
+    if print_help_if_asked(argv, __doc__, specs()):
         return 0
-    rclpy.init(args=with_default_params(sys.argv if args is None else args))
+    stop = ShutdownSignals().install()
+    argv = with_default_params(argv)
+    if not init_or_exit(argv, prog):
+        return EXIT_CONFIG
     nodes = []
     code = 0
     try:
         nodes = build_graph()
         vehicle, _, _, evaluator = nodes
+        report_undeclared(nodes, argv)
         gc.collect()
         gc.freeze()
         executor = make_executor()
         for n in nodes:
             executor.add_node(n)
-        spin_until_shutdown(executor, lambda: vehicle.finished)
+        spin_until_shutdown(executor, lambda: vehicle.finished, stop)
         deadline = time.monotonic() + DRAIN_TIMEOUT_S
         spin_until_shutdown(executor, lambda: time.monotonic() > deadline or (
-            evaluator.samples + evaluator.pending >= vehicle.samples_published))
+            evaluator.samples + evaluator.pending >= vehicle.samples_published), stop)
     except (WashoutError, ParameterException) as exc:
-        print(f'washout_graph: {exc}', file=sys.stderr)
-        code = 2
+        print(f'{prog}: {exc}', file=sys.stderr)
+        code = EXIT_CONFIG
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        # the context is still valid here (ShutdownSignals never shuts it down), so the last
+        # block is published and the summary printed whatever stopped the loop
         if len(nodes) == 4:
             nodes[3].finish()
-            print(summary(nodes))
+            print(summary(nodes), flush=True)
         for n in nodes:
             n.destroy_node()
         rclpy.try_shutdown()

@@ -65,11 +65,12 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 from visualization_msgs.msg import MarkerArray
 
 from washout_ros import conversions as cv
 from washout_ros.core import config as cfg
-from washout_ros.core.errors import WashoutError
+from washout_ros.core.errors import ConfigError, WashoutError
 from washout_ros.core.platform import forward_kinematics, LEG_NAMES, PoseLimiter
 from washout_ros.core.safety import (
     DEFAULT_MAX_GAP_S,
@@ -81,6 +82,8 @@ from washout_ros.core.safety import (
 )
 from washout_ros.nodes import markers
 from washout_ros.nodes.common import (
+    COMMAND_OUT_QOS,
+    ConfigConsensus,
     declare,
     DropCounter,
     LOW_RATE_QOS,
@@ -119,6 +122,15 @@ def specs():
              'of the fade-in on resumption, s', 0.05, 60.0, read_only=True),
         Spec('fault_rate_hz', 100.0, 'rate of the fault timer: timeout checks, and the fade and '
              'neutral-hold samples, Hz', 1.0, 2000.0, read_only=True),
+        Spec('publish_commands', False, 'also publish every length command as '
+             'std_msgs/Float64MultiArray on command_topic (for ros2_control); off by default so '
+             'that starting the graph never moves a real platform that happens to listen',
+             read_only=True),
+        Spec('command_topic', 'platform/length_commands', 'topic of the length commands, e.g. '
+             '/platform_position_controller/commands (a forward_command_controller)',
+             read_only=True),
+        Spec('command_joints', list(LEG_NAMES), "order of the values in a length command: the "
+             "controller's joints list, a permutation of leg_1 ... leg_6", read_only=True),
     ]
 
 
@@ -162,8 +174,20 @@ class InverseKinematicsNode(Node):
         self._offset_ns = 0
         self._last_out_ns = None
 
+        joints = [str(j) for j in p['command_joints']]
+        if sorted(joints) != sorted(LEG_NAMES):
+            raise ConfigError(f'command_joints must name each of {", ".join(LEG_NAMES)} once, '
+                              f'got {joints}')
+        self._command_order = [LEG_NAMES.index(j) for j in joints]
         self._writer = cv.JointStateWriter(LEG_NAMES)
         self._pub = self.create_publisher(JointState, 'platform/joint_states', STREAM_QOS)
+        self._command_pub = None
+        if p['publish_commands']:
+            self._command_writer = cv.Float64ArrayWriter(len(joints))
+            self._command_pub = self.create_publisher(Float64MultiArray, p['command_topic'],
+                                                      COMMAND_OUT_QOS)
+        self._consensus = ConfigConsensus(self, {s.name: p[s.name] for s in platform_specs()
+                                                 if s.name in p} | {'rate_hz': p['rate_hz']})
         self._diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', LOW_RATE_QOS)
         self._sub = self.create_subscription(PoseStamped, 'platform/pose', self._on_pose,
                                              SENSOR_QOS, raw=True)
@@ -219,6 +243,10 @@ class InverseKinematicsNode(Node):
         self._last_out_ns = stamp_ns
         self.samples += 1
         self._pub.publish(self._writer.pack(stamp_ns, out.lengths_m, out.rates_m_s))
+        if self._command_pub is not None:
+            lengths = out.lengths_m.tolist()
+            self._command_pub.publish(self._command_writer.pack(
+                [lengths[i] for i in self._command_order]))
         self._latest = (stamp_ns, out.pose, out.lengths_m)
         self._period_samples += 1
         report = out.report.tolist()
@@ -322,7 +350,8 @@ class InverseKinematicsNode(Node):
         stamp = self.get_clock().now().nanoseconds
         self._diag_pub.publish(cv.diagnostic_array(
             stamp, [(f'{self.get_name()}: actuator limits', level,
-                     '; '.join(parts) or 'within limits', 'stewart_platform', values)]))
+                     '; '.join(parts) or 'within limits', 'stewart_platform', values),
+                    self._consensus.status()]))
         if reset:
             self._reset_period()
 
@@ -338,7 +367,7 @@ class InverseKinematicsNode(Node):
 
 
 def main(args=None):
-    return run(InverseKinematicsNode, args)
+    return run(InverseKinematicsNode, args, specs())
 
 
 if __name__ == '__main__':

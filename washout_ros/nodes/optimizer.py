@@ -45,7 +45,6 @@ from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
-from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 
 from washout_ros.bag import BagError, read_imu
@@ -53,6 +52,7 @@ from washout_ros.core.chain import config_from_parameters
 from washout_ros.core.errors import ConfigError, WashoutError
 from washout_ros.core.fitness import fitness_settings, WashoutFitness
 from washout_ros.core.optimize import METHODS, minimize
+from washout_ros.nodes.common import init_or_exit
 from washout_ros.replay import atomic_write, load_merged_parameters
 
 __all__ = ['OPTIONS', 'AGGREGATES', 'make_fitness', 'optimise', 'push_position',
@@ -273,7 +273,8 @@ def _run(node):
 
     common = float(fitness(config.common_washout_position_m[None, :])[0])
     result = optimise(fitness, settings, lower, upper, progress)
-    interrupted = 'interrupt' in result.message.lower()
+    _INTERRUPTS.armed = False
+    interrupted = 'interrupt' in result.message.lower() or _INTERRUPTS.count > 0
     info = {'bags': bags, 'topic': o('topic'), 'mode': settings.mode, 'task': settings.task,
             'aggregate': o('aggregate'), 'params_files': o('params_file'),
             'search_lower_m': np.asarray(lower).tolist(),
@@ -293,24 +294,54 @@ def _run(node):
     if not o('push'):
         return EXIT_OK
     code, message = push_position(node, o('target_node'), result.x, o('service_timeout_s'))
+    if _INTERRUPTS.count:
+        print('optimizer: interrupted while pushing; the result is written', file=sys.stderr,
+              flush=True)
+        return EXIT_INTERRUPTED
     print(f'optimizer: {message}', file=sys.stdout if code == EXIT_OK else sys.stderr,
           flush=True)
     return code
 
 
-def _interrupt(signum, frame):
-    raise KeyboardInterrupt
+class _Interrupts:
+    """SIGINT and SIGTERM: the first one during the search stops it, nothing else raises.
+
+    The search stops by ``KeyboardInterrupt`` (``minimize`` turns it into "return the best so
+    far"). Any later signal (``ros2 launch`` and the terminal both send SIGINT, 50 ms apart)
+    or any signal once the search is over only counts: raised while the result is being
+    written or pushed, it would interrupt the write or print a traceback.
+    """
+
+    def __init__(self):
+        self.count = 0
+        self.armed = True
+
+    def install(self):
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, self)
+        return self
+
+    def __call__(self, signum, frame):
+        self.count += 1
+        if self.count == 1 and self.armed:
+            raise KeyboardInterrupt
+
+
+#: The signal handler of the running ``main`` (module level: ``_run`` disarms it).
+_INTERRUPTS = _Interrupts()
 
 
 def main(args=None):
     """Console script / ``ros2 run`` entry; returns the exit code (see the module docstring)."""
+    global _INTERRUPTS
     argv = sys.argv if args is None else args
     cli = _cli_parser().parse_args(remove_ros_args(argv)[1:])
-    # No rclpy signal handler: Ctrl-C must reach the search as KeyboardInterrupt, which
-    # minimize() turns into "stop and return the best so far".
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    # SIGTERM (a launch file stopping, kill) is treated as Ctrl-C: keep the best so far
-    signal.signal(signal.SIGTERM, _interrupt)
+    # No rclpy signal handler: Ctrl-C (and SIGTERM: a launch file stopping, kill) must reach
+    # the search as one KeyboardInterrupt, which minimize() turns into "stop and return the
+    # best so far" (_Interrupts).
+    _INTERRUPTS = _Interrupts().install()
+    if not init_or_exit(argv, 'optimizer'):
+        return EXIT_ERROR
     node = None
     try:
         node = OptimizerNode(vars(cli))

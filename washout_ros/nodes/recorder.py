@@ -19,6 +19,15 @@ Decisions:
 - The bag is built in a hidden folder and renamed into place when the node stops (Ctrl-C,
   SIGTERM, or ``max_messages`` reached): a recording is either complete or absent. A SIGKILL
   leaves the hidden ``.<name>.*.partial`` folder.
+- **Nothing recorded is an error**: when the recorder stops without a single message, it
+  writes no bag, says on stderr which topics never had a publisher, and exits with code 3
+  (:data:`EXIT_NOTHING_RECORDED`). An empty recording is always a mistake (a topic name, the
+  ``ROS_DOMAIN_ID``, a graph that was not running); failing here tells the user at once,
+  where an empty bag would fail later in ``washout_replay`` or the optimizer, and would block
+  the next recording to the same path.
+- Ctrl-C, twice, or SIGTERM stop it cleanly (exit 0) and the closing log line still goes to
+  ``rosout``: the context is shut down only after the bag is closed
+  (:class:`washout_ros.nodes.common.ShutdownSignals`).
 
 Parameters: ``output`` (bag folder, required), ``topics`` (list; default ``[vehicle/imu]``),
 ``overwrite`` (replace an existing bag), ``queue_depth``, ``max_messages`` (stop after that
@@ -34,9 +43,12 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from washout_ros.bag import BagError, BagWriter
 from washout_ros.core.errors import ConfigError
-from washout_ros.nodes.common import declare, Spec
+from washout_ros.nodes.common import declare, run, Spec
 
-__all__ = ['RecorderNode', 'main', 'specs']
+__all__ = ['RecorderNode', 'main', 'specs', 'EXIT_NOTHING_RECORDED']
+
+#: Exit code when the recorder stopped without having recorded a single message.
+EXIT_NOTHING_RECORDED = 3
 
 
 def specs():
@@ -122,17 +134,29 @@ class RecorderNode(Node):
         self._bag.write(topic, msg, self.get_clock().now().nanoseconds)
         self.counts[topic] += 1
         if self._max and self.message_count >= self._max:
-            self.done = True
             # the same path as Ctrl-C: the main loop ends and destroy_node closes the bag
-            self.context.try_shutdown()
+            self.done = True
 
     def close(self):
-        """Finish the bag (idempotent); returns its path."""
-        if self._bag is not None:
-            self._bag.close()
+        """Finish the bag (idempotent); returns its path, or None when nothing was recorded
+        (then no bag is written)."""
+        if self._bag is None:
+            return None if self.message_count == 0 else self._output
+        if self.message_count == 0:
+            self._bag.abort()
             self._bag = None
-            self.get_logger().info(f'wrote {self._output}: ' + ', '.join(
-                f'{t} {n}' for t, n in self.counts.items()))
+            silent = [t for t in self._topics if t not in self._subs]
+            print(f'washout_recorder: nothing was recorded, so no bag was written at '
+                  f'{self._output}; '
+                  + (f'no publisher of {", ".join(silent)} appeared' if silent else
+                     'the publishers sent nothing')
+                  + ' (check the topic names and ROS_DOMAIN_ID, and that the graph runs)',
+                  file=sys.stderr, flush=True)
+            return None
+        self._bag.close()
+        self._bag = None
+        self.get_logger().info(f'wrote {self._output}: ' + ', '.join(
+            f'{t} {n}' for t, n in self.counts.items()))
         return self._output
 
     def destroy_node(self):
@@ -141,13 +165,21 @@ class RecorderNode(Node):
 
 
 def main(args=None):
-    from washout_ros.nodes.common import run
+    made = []
+
+    def factory():
+        made.append(RecorderNode())
+        return made[-1]
 
     try:
-        return run(RecorderNode, args)
+        code = run(factory, args, specs(), default_params=False,
+                   until=lambda nodes: nodes[0].done)
     except ParameterException as exc:
         print(f'washout_recorder: {exc}', file=sys.stderr)
         return 2
+    if code == 0 and made and made[0].message_count == 0:
+        return EXIT_NOTHING_RECORDED
+    return code
 
 
 if __name__ == '__main__':

@@ -58,6 +58,7 @@ from washout_ros.core.perception import Perception
 from washout_ros.core.platform import forward_kinematics, LEG_NAMES
 from washout_ros.core.washout import STANDARD_GRAVITY
 from washout_ros.nodes.common import (
+    ConfigConsensus,
     declare,
     DropCounter,
     LOW_RATE_QOS,
@@ -148,6 +149,9 @@ class SensationEvaluatorNode(Node):
                                                  raw=True)
         self._joint_sub = self.create_subscription(JointState, 'platform/joint_states',
                                                    self._on_joints, SENSOR_QOS, raw=True)
+        shared = [s.name for s in platform_specs()] + [
+            'cabin.platform_centre_m', 'gravity_m_s2', 'transfer.angular_acceleration_cutoff_hz']
+        self._consensus = ConfigConsensus(self, {k: p[k] for k in shared if k in p})
         self._block_timer = self.create_timer(p['block_duration_s'], self.flush)
         self._fidelity_timer = self.create_timer(p['fidelity_period_s'], self._publish_fidelity)
 
@@ -303,11 +307,12 @@ class SensationEvaluatorNode(Node):
         self._diag_pub.publish(cv.diagnostic_array(stamp, [(
             f'{self.get_name()}: inputs', level, f'{dropped} messages dropped in all',
             'sensation_evaluator', {'samples': self.samples, 'dropped': dropped,
-                                    'restarts': self.restarts, **self._drops.as_values()})]))
+                                    'restarts': self.restarts, **self._drops.as_values()}),
+            self._consensus.status()]))
 
 
 def main(args=None):
-    return run(SensationEvaluatorNode, args)
+    return run(SensationEvaluatorNode, args, specs() + occupant_specs(['<o>']))
 
 
 if __name__ == '__main__':

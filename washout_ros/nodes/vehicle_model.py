@@ -34,6 +34,7 @@ from washout_ros.core.scenarios import make_scenario, scenario_names
 from washout_ros.core.vehicle import VehicleModel, VehicleParameters
 from washout_ros.nodes.common import (
     COMMAND_QOS,
+    ConfigConsensus,
     declare,
     LOW_RATE_QOS,
     run,
@@ -136,6 +137,7 @@ class VehicleModelNode(Node):
         if self._source == 'cmd_vel':
             self._cmd_sub = self.create_subscription(Twist, 'vehicle/cmd_vel', self._on_cmd,
                                                      COMMAND_QOS)
+        self._consensus = ConfigConsensus(self, {k: p[k] for k in ('gravity_m_s2', 'rate_hz')})
         self._timer = self.create_timer(self._period_ns * 1e-9, self._on_tick)
         self._diag_timer = self.create_timer(1.0, self._publish_diagnostics)
         # Everything but the command timeout is read-only (rclpy rejects those itself).
@@ -231,11 +233,12 @@ class VehicleModelNode(Node):
                                                     else 'waiting for subscribers')
         stamp = self.get_clock().now().nanoseconds
         self._diag_pub.publish(cv.diagnostic_array(
-            stamp, [(f'{self.get_name()}: vehicle motion', 'ok', message, 'vehicle', values)]))
+            stamp, [(f'{self.get_name()}: vehicle motion', 'ok', message, 'vehicle', values),
+                    self._consensus.status()]))
 
 
 def main(args=None):
-    return run(VehicleModelNode, args)
+    return run(VehicleModelNode, args, SPECS)
 
 
 if __name__ == '__main__':

@@ -64,6 +64,7 @@ from washout_ros.core.errors import WashoutError
 from washout_ros.core.safety import DEFAULT_MAX_GAP_S
 from washout_ros.core.washout import WashoutFilter
 from washout_ros.nodes.common import (
+    ConfigConsensus,
     declare,
     DropCounter,
     LOW_RATE_QOS,
@@ -97,6 +98,10 @@ def specs():
         Spec('max_gap_s', DEFAULT_MAX_GAP_S, 'a stamp jump larger than this (forward or back) '
              'resets the filters, s', 0.001, 3600.0, read_only=True),
     ]
+
+
+#: Parameters other nodes hold copies of (:class:`~washout_ros.nodes.common.ConfigConsensus`).
+_SHARED = ('cabin.platform_centre_m', 'gravity_m_s2', 'transfer.angular_acceleration_cutoff_hz')
 
 
 def smoothstep(u):
@@ -214,6 +219,7 @@ class WashoutFilterNode(Node):
         self._diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', LOW_RATE_QOS)
         self._sub = self.create_subscription(Imu, 'vehicle/imu', self._on_imu, SENSOR_QOS,
                                              raw=True)
+        self._consensus = ConfigConsensus(self, {k: p[k] for k in _SHARED})
         self._diag_timer = self.create_timer(p['diagnostics_period_s'],
                                              self._publish_diagnostics)
         self.add_on_set_parameters_callback(validator(self, self._specs, self._build))
@@ -324,13 +330,14 @@ class WashoutFilterNode(Node):
                    'parameters_crossfading': isinstance(self._source, Crossfade),
                    **{f'resets_{k}': v for k, v in sorted(self.resets.items())}}
         stamp = self.get_clock().now().nanoseconds
+        self._consensus.update({k: self.get_parameter(k).value for k in _SHARED})
         self._diag_pub.publish(cv.diagnostic_array(
             stamp, [(f'{self.get_name()}: washout', level, message, 'washout_filter',
-                     values_)]))
+                     values_), self._consensus.status()]))
 
 
 def main(args=None):
-    return run(WashoutFilterNode, args)
+    return run(WashoutFilterNode, args, specs())
 
 
 if __name__ == '__main__':
