@@ -34,7 +34,8 @@ def test_launch_file_imports_without_launch_and_names_the_executables():
     scripts = {ep.name: ep.value for ep in importlib.metadata.entry_points(
         group='console_scripts') if ep.value.startswith('washout_ros.')}
     for name in module.EXECUTABLES:
-        assert scripts.get(name) == f'washout_ros.nodes.{name}:main', (name, scripts)
+        # (the launcher installs the Ctrl-C handler before importing the node)
+        assert scripts.get(name) == f'washout_ros.nodes.launcher:{name}', (name, scripts)
         assert callable(importlib.import_module(f'washout_ros.nodes.{name}').main)
     # the launch imports stay inside the function, so the module imports anywhere
     with open(LAUNCH_FILE, encoding='utf-8') as fh:

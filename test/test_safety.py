@@ -453,7 +453,8 @@ def test_graph_survives_a_fuzzed_stream(ros):
             # clean input until the graph follows again, then the publisher goes away for
             # longer than the timeout and comes back
             stamp = max(s for s, *_ in stream[:i + 1]) + 10**9
-            deadline = time.monotonic() + 3.0
+            # a condition, not a speed: generous for a loaded machine
+            deadline = time.monotonic() + 60.0
             while ik.state != FOLLOW and time.monotonic() < deadline:
                 stamp += 1_000_000
                 pub.publish(_imu(stamp, [0.5, 0.0, G], [0.0, 0.0, 0.0]))

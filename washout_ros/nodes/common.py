@@ -781,13 +781,31 @@ class ShutdownSignals:
         self.signum = None
 
     def install(self):
+        """Install the handlers; a signal the entry point caught during the imports
+        (:mod:`washout_ros.nodes.launcher`) counts as received."""
+        from washout_ros.nodes.launcher import early_request
+
         for signum in (signal.SIGINT, signal.SIGTERM):
             signal.signal(signum, self._handler)
+        if self.signum is None:
+            self.signum = early_request()
         return self
 
     def _handler(self, signum, frame):
         if self.signum is None:
             self.signum = signum
+
+    @staticmethod
+    def ignore_from_now_on():
+        """Ignore SIGINT and SIGTERM for the rest of the process (call it last in ``main``).
+
+        At exit the interpreter puts ``SIG_DFL`` back for every signal that has a Python
+        handler, so a second Ctrl-C arriving while the process finalises (launch's SIGINT 50 ms
+        after the terminal's) would kill it with -2 after a clean shutdown. An ignored signal
+        is left ignored; SIGKILL, launch's last resort, still works.
+        """
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, signal.SIG_IGN)
 
     def __bool__(self):
         return self.signum is not None
@@ -857,9 +875,13 @@ def run(factory, args=None, specs=None, default_params=True, until=None):
     if print_help_if_asked(argv, sys.modules[factory.__module__].__doc__, specs):
         return 0
     stop = ShutdownSignals().install()
+    if stop:                       # Ctrl-C while the imports ran: nothing to stop yet
+        stop.ignore_from_now_on()
+        return 0
     if default_params:
         argv = with_default_params(argv)
     if not init_or_exit(argv, prog):
+        stop.ignore_from_now_on()
         return EXIT_CONFIG
     nodes = []
     code = 0
@@ -883,4 +905,5 @@ def run(factory, args=None, specs=None, default_params=True, until=None):
         for n in nodes:
             n.destroy_node()
         rclpy.try_shutdown()
+        stop.ignore_from_now_on()
     return code

@@ -100,8 +100,12 @@ def main(args=None):
     if print_help_if_asked(argv, __doc__, specs()):
         return 0
     stop = ShutdownSignals().install()
+    if stop:                       # Ctrl-C while the imports ran: nothing to stop yet
+        stop.ignore_from_now_on()
+        return 0
     argv = with_default_params(argv)
     if not init_or_exit(argv, prog):
+        stop.ignore_from_now_on()
         return EXIT_CONFIG
     nodes = []
     code = 0
@@ -132,6 +136,7 @@ def main(args=None):
         for n in nodes:
             n.destroy_node()
         rclpy.try_shutdown()
+        stop.ignore_from_now_on()
     return code
 
 

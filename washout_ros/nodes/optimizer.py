@@ -52,7 +52,8 @@ from washout_ros.core.chain import config_from_parameters
 from washout_ros.core.errors import ConfigError, WashoutError
 from washout_ros.core.fitness import fitness_settings, WashoutFitness
 from washout_ros.core.optimize import METHODS, minimize
-from washout_ros.nodes.common import init_or_exit
+from washout_ros.nodes.common import init_or_exit, ShutdownSignals
+from washout_ros.nodes.launcher import early_request
 from washout_ros.replay import atomic_write, load_merged_parameters
 
 __all__ = ['OPTIONS', 'AGGREGATES', 'make_fitness', 'optimise', 'push_position',
@@ -340,7 +341,13 @@ def main(args=None):
     # the search as one KeyboardInterrupt, which minimize() turns into "stop and return the
     # best so far" (_Interrupts).
     _INTERRUPTS = _Interrupts().install()
+    if early_request() is not None:
+        ShutdownSignals.ignore_from_now_on()
+        print('optimizer: interrupted before anything was evaluated; nothing written',
+              file=sys.stderr)
+        return EXIT_INTERRUPTED
     if not init_or_exit(argv, 'optimizer'):
+        ShutdownSignals.ignore_from_now_on()
         return EXIT_ERROR
     node = None
     try:
@@ -360,6 +367,7 @@ def main(args=None):
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        ShutdownSignals.ignore_from_now_on()
 
 
 if __name__ == '__main__':
