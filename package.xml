@@ -24,7 +24,12 @@
   <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <exec_depend>python3-mcap</exec_depend>
+  <!-- mcap (the MCAP reader/writer of the bag tools) has no rosdep key: rosdistro defines
+       neither python3-mcap nor a pip key for it (checked in test/test_package.py). A ROS user
+       installs it with pip: see the README, "In a ROS 2 workspace". -->
+  <!-- for launch/washout.launch.py -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>

@@ -64,3 +64,38 @@ def test_colcon_build_installs_what_ros2_run_uses(colcon_install):
                          text=True, cwd=str(prefix))
     assert res.returncode == 0, res.stderr
     assert 'washout_demo' in res.stdout
+
+
+# Every key that package.xml may name, copied by hand from ros/rosdistro on 2026-12-15 at
+# commit 8468e88ccd523427f9131e39d2af0938f1c298b2 (2026-08-22): system keys from
+# rosdep/python.yaml (none of them is in rosdep/base.yaml), ROS package keys from
+# jazzy/distribution.yaml (release.packages of the repository named after each). python3-mcap
+# is in neither file (nor any pip key for mcap; base.yaml has only mcap-ros2-support, the C++
+# library), so package.xml does not name it and the README says to pip-install mcap.
+ROSDISTRO_PYTHON_KEYS = {
+    'python3-numpy', 'python3-scipy', 'python3-numba', 'python3-yaml', 'python3-matplotlib',
+    'python3-pytest', 'python3-hypothesis',
+}
+ROSDISTRO_JAZZY_PACKAGES = {
+    'rclpy': 'rclpy', 'builtin_interfaces': 'rcl_interfaces',
+    'rcl_interfaces': 'rcl_interfaces', 'std_msgs': 'common_interfaces',
+    'sensor_msgs': 'common_interfaces', 'geometry_msgs': 'common_interfaces',
+    'diagnostic_msgs': 'common_interfaces', 'visualization_msgs': 'common_interfaces',
+    'ament_index_python': 'ament_index', 'ament_flake8': 'ament_lint', 'launch': 'launch',
+    'launch_ros': 'launch_ros',
+}
+
+
+def test_every_rosdep_key_of_package_xml_exists_in_rosdistro():
+    import xml.etree.ElementTree as ET
+
+    tree = ET.parse(os.path.join(ROOT, 'package.xml'))
+    tags = ('depend', 'build_depend', 'exec_depend', 'test_depend', 'buildtool_depend',
+            'build_export_depend')
+    keys = [e.text.strip() for tag in tags for e in tree.getroot().iter(tag)]
+    assert keys, 'package.xml names no dependency'
+    unknown = [k for k in keys if k not in ROSDISTRO_PYTHON_KEYS
+               and k not in ROSDISTRO_JAZZY_PACKAGES]
+    assert not unknown, (f'not a rosdep key of rosdistro (see the comment above): {unknown}; '
+                         'an unknown key makes rosdep install --from-paths fail')
+    assert 'python3-mcap' not in keys

@@ -596,8 +596,13 @@ def with_default_params(argv):
     return argv[:1] + ['--ros-args', '--params-file', path, '--'] + argv[1:]
 
 
+#: Parameters every rclpy node declares: never a useful hint for a misspelt name.
+_RCLPY_PARAMETERS = {'use_sim_time', 'start_type_description_service'}
+
+
 def _close_matches(name, value, declared, descriptions):
-    found = difflib.get_close_matches(name, sorted(declared), n=3, cutoff=0.4)
+    found = difflib.get_close_matches(name, sorted(set(declared) - _RCLPY_PARAMETERS), n=3,
+                                      cutoff=0.4)
     # a value that one parameter documents as a choice (``-p mode:=cmd_vel`` for source)
     quoted = f"'{value}'"
     for other in sorted(declared):

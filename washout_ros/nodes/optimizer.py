@@ -52,7 +52,12 @@ from washout_ros.core.chain import config_from_parameters
 from washout_ros.core.errors import ConfigError, WashoutError
 from washout_ros.core.fitness import fitness_settings, WashoutFitness
 from washout_ros.core.optimize import METHODS, minimize
-from washout_ros.nodes.common import init_or_exit, ShutdownSignals
+from washout_ros.nodes.common import (
+    check_params_file,
+    init_or_exit,
+    ros_arguments,
+    ShutdownSignals,
+)
 from washout_ros.nodes.launcher import early_request
 from washout_ros.replay import atomic_write, load_merged_parameters
 
@@ -336,7 +341,19 @@ def main(args=None):
     """Console script / ``ros2 run`` entry; returns the exit code (see the module docstring)."""
     global _INTERRUPTS
     argv = sys.argv if args is None else args
-    cli = _cli_parser().parse_args(remove_ros_args(argv)[1:])
+    # a parameter file that cannot be used: one line, before rclpy's argument parser raises
+    for path in ros_arguments(argv)[1]:
+        reason = check_params_file(path)
+        if reason is not None:
+            print(f'optimizer: error: {reason}', file=sys.stderr)
+            return EXIT_ERROR
+    try:
+        user_args = remove_ros_args(argv)[1:]
+    except RuntimeError as exc:
+        print(f'optimizer: error: {" ".join(str(exc).split()).split(", at /")[0]}',
+              file=sys.stderr)
+        return EXIT_ERROR
+    cli = _cli_parser().parse_args(user_args)
     # No rclpy signal handler: Ctrl-C (and SIGTERM: a launch file stopping, kill) must reach
     # the search as one KeyboardInterrupt, which minimize() turns into "stop and return the
     # best so far" (_Interrupts).
