@@ -3,15 +3,23 @@
 For each rate, ``vehicle_model`` (the ``fig6`` scenario, played once), ``washout_filter``,
 ``inverse_kinematics`` and ``sensation_evaluator`` run as separate processes on a private
 ``ROS_DOMAIN_ID`` with the bundled ``config/washout.yaml``. This process subscribes to
-``platform/joint_states`` (reliable, deep history, so the instrument itself loses nothing) and
-to ``diagnostics`` (for the number of samples ``vehicle_model`` published). Latency is the time
-of receipt here minus the ``vehicle/imu`` stamp the joint state carries (stamps are the
-vehicle model's clock, the system clock without ``use_sim_time``): three middleware hops and
-three Python callbacks (washout, inverse kinematics, this subscriber).
+``platform/joint_states`` (reliable, deep history, so the instrument itself loses nothing), to
+``vehicle/imu`` (the stamps sent) and to ``diagnostics`` (for the number of samples
+``vehicle_model`` published). Latency is the time of receipt here minus the ``vehicle/imu``
+stamp the joint state carries (stamps are the vehicle model's clock, the system clock without
+``use_sim_time``): three middleware hops and three Python callbacks (washout, inverse
+kinematics, this subscriber).
 
-Printed per rate: samples sent (published by ``vehicle_model``), joint states received, lost,
-latency p50 / p99 / max, and each process's CPU use over the run. The last line is one summary
-of ``name=value`` pairs.
+Only joint states that answer a vehicle sample (whose stamp is one of the ``vehicle/imu``
+stamps) count as received and enter the latency. Once the scenario has ended,
+``inverse_kinematics`` sees no input for ``input_timeout_s`` and fades the platform to neutral
+(a fault, by design), publishing joint states with stamps of its own that continue from the
+last one; those are counted apart as ``fade`` (their "latency" would be the timeout, about
+500 ms, and they answered nothing).
+
+Printed per rate: samples sent (published by ``vehicle_model``), joint states that answer one
+(received), lost, fade samples, latency p50 / p99 / max, and each process's CPU use over the
+run. The last line is one summary of ``name=value`` pairs.
 
 Run: ``python bench/live_graph.py`` (about 75 s: 20 s per rate plus start-up);
 ``--duration-s 5 --rates 1000`` for a quick look.
@@ -32,8 +40,9 @@ sys.path.insert(0, ROOT)
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 import rclpy  # noqa: E402
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
+from sensor_msgs.msg import Imu, JointState  # noqa: E402
 
+from washout_ros.conversions import imu_from_bytes  # noqa: E402
 from washout_ros.core.config import default_config_path  # noqa: E402
 from washout_ros.nodes.common import make_executor  # noqa: E402
 from washout_ros.nodes.processes import (  # noqa: E402
@@ -48,17 +57,22 @@ RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000,
 
 
 class Recorder:
-    """Joint-state stamps and receipt times; the vehicle model's published count."""
+    """Joint-state stamps and receipt times, vehicle stamps; the vehicle model's count."""
 
     def __init__(self, node):
         self.stamps = []
         self.receipt_ns = []
+        self.vehicle_stamps = set()
         self.published = None
         self.finished = False
         self.node_samples = {}
         node.create_subscription(JointState, 'platform/joint_states', self._on_joints,
                                  RECORD_QOS)
         node.create_subscription(DiagnosticArray, 'diagnostics', self._on_diag, RECORD_QOS)
+        node.create_subscription(Imu, 'vehicle/imu', self._on_imu, RECORD_QOS, raw=True)
+
+    def _on_imu(self, data):
+        self.vehicle_stamps.add(imu_from_bytes(data)[0])
 
     def _on_joints(self, msg):
         self.receipt_ns.append(time.time_ns())
@@ -124,14 +138,18 @@ def run_rate(rate_hz, duration_s, domain_id, log_dir):
         node.destroy_node()
         rclpy.shutdown(context=ctx)
     stamps = np.array(rec.stamps, dtype=np.int64)
-    latency_ms = (np.array(rec.receipt_ns, dtype=np.int64) - stamps) * 1e-6
-    received = int(np.unique(stamps).size)
+    answers = np.isin(stamps, np.fromiter(rec.vehicle_stamps, dtype=np.int64,
+                                          count=len(rec.vehicle_stamps)))
+    fade = int(np.unique(stamps[~answers]).size)
+    latency_ms = (np.array(rec.receipt_ns, dtype=np.int64)[answers] - stamps[answers]) * 1e-6
+    received = int(np.unique(stamps[answers]).size)
     sent = rec.published if rec.published is not None else -1
     cpu = {}
     if cpu0 and cpu1:
         span = t_cpu1 - t_cpu0
         cpu = {n: 100.0 * (cpu1.get(n, 0.0) - cpu0.get(n, 0.0)) / span for n in cpu0}
-    return {'sent': sent, 'received': received, 'lost': sent - received,
+    return {'sent': sent, 'received': received, 'lost': sent - received, 'fade': fade,
+            'vehicle_seen': len(rec.vehicle_stamps),
             'p50_ms': float(np.percentile(latency_ms, 50)) if received else float('nan'),
             'p99_ms': float(np.percentile(latency_ms, 99)) if received else float('nan'),
             'max_ms': float(latency_ms.max()) if received else float('nan'), 'cpu': cpu,
@@ -151,14 +169,16 @@ def main(argv=None):
             r = run_rate(rate, args.duration_s, unique_domain_id(i), log_dir)
             results[rate] = r
             cpu = ', '.join(f'{n} {c:.0f} %' for n, c in r['cpu'].items())
-            print(f'{rate:6.0f} Hz: sent {r["sent"]}, received {r["received"]}, lost {r["lost"]}; '
-                  f'latency p50 {r["p50_ms"]:.2f} ms, p99 {r["p99_ms"]:.2f} ms, max '
-                  f'{r["max_ms"]:.2f} ms; CPU {cpu}', flush=True)
+            print(f'{rate:6.0f} Hz: sent {r["sent"]}, received {r["received"]}, lost '
+                  f'{r["lost"]}, fade after the end {r["fade"]}; latency p50 '
+                  f'{r["p50_ms"]:.2f} ms, p99 {r["p99_ms"]:.2f} ms, max {r["max_ms"]:.2f} ms; '
+                  f'CPU {cpu}', flush=True)
     pairs = []
     for rate, r in results.items():
         tag = f'{rate:.0f}hz'
         pairs += [f'sent_{tag}={r["sent"]}', f'received_{tag}={r["received"]}',
-                  f'lost_{tag}={r["lost"]}', f'p50_ms_{tag}={r["p50_ms"]:.2f}',
+                  f'lost_{tag}={r["lost"]}', f'fade_{tag}={r["fade"]}',
+                  f'p50_ms_{tag}={r["p50_ms"]:.2f}',
                   f'p99_ms_{tag}={r["p99_ms"]:.2f}']
     print('live_graph ' + ' '.join(pairs))
     return 0

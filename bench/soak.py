@@ -21,6 +21,8 @@ was violated, a NaN/Inf was published or a process died.
 """
 
 import argparse
+import collections
+import gc
 import math
 import os
 import subprocess
@@ -33,10 +35,17 @@ import rclpy
 from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 
 from washout_ros import conversions as cv
 from washout_ros.core import config as cfg
-from washout_ros.nodes.common import make_executor, spin_until_shutdown, STREAM_QOS
+from washout_ros.nodes.common import (
+    make_executor,
+    ShutdownSignals,
+    spin_until_shutdown,
+    STREAM_QOS,
+    watch_garbage_collection,
+)
 from washout_ros.nodes.processes import DOWNSTREAM, GraphProcesses, unique_domain_id
 
 __all__ = ['main']
@@ -55,7 +64,8 @@ EVENTS = ('nan', 'inf', 'huge', 'repeat', 'back', 'jump', 'jump_back', 'burst', 
 def fuzzer(rate_hz, event_period_s, seed):
     from sensor_msgs.msg import Imu
 
-    rclpy.init()
+    stop = ShutdownSignals().install()
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node('imu_fuzzer')
     writer = cv.ImuWriter('base_link')
     rng = np.random.default_rng(seed)
@@ -94,6 +104,8 @@ def fuzzer(rate_hz, event_period_s, seed):
             if now >= state['next_event_ns']:
                 state['next_event_ns'] = now + int(rng.exponential(event_period_s) * 1e9)
                 event = EVENTS[int(rng.integers(len(EVENTS)))]
+                # for the monitor's report of what came before the worst latencies
+                print(f'event {event} {time.monotonic():.6f}', file=sys.stderr, flush=True)
                 if event == 'nan':
                     f[int(rng.integers(3))] = math.nan
                 elif event == 'inf':
@@ -128,13 +140,16 @@ def fuzzer(rate_hz, event_period_s, seed):
     node.create_timer(1.0 / rate_hz, tick)
     ex = make_executor()
     ex.add_node(node)
+    gc.collect()
+    gc.freeze()
     try:
-        spin_until_shutdown(ex)
+        spin_until_shutdown(ex, stop=stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
+        stop.ignore_from_now_on()
     return 0
 
 
@@ -168,6 +183,12 @@ class Monitor:
         self.nonfinite = 0
         self.imu_arrival = {}
         self.latencies = []
+        self.latency_times = []
+        self.pose_arrival = {}
+        self.pose_latencies = []     # imu -> pose of the same stamp, s (NaN: not seen)
+        self.recent_imu = collections.deque(maxlen=500)
+        self.offset_ns = 0           # inverse_kinematics' stamp offset (after a time base
+        self.candidates = None       # went back), inferred from two joint states
         self.prev = None
         self.ik_values = {}
         self.ik_levels = set()
@@ -187,13 +208,18 @@ class Monitor:
         stamp, _, _ = cv.imu_from_bytes(data)
         self.counts['imu_in'] += 1
         self.imu_arrival[stamp] = time.monotonic()
+        self.recent_imu.append(stamp)
         if len(self.imu_arrival) > 20000:
             for k in list(self.imu_arrival)[:10000]:
                 del self.imu_arrival[k]
 
     def on_pose(self, data):
-        _, pose = cv.pose_from_bytes(data)
+        stamp, pose = cv.pose_from_bytes(data)
         self.counts['poses_out'] += 1
+        self.pose_arrival[stamp] = time.monotonic()
+        if len(self.pose_arrival) > 20000:
+            for k in list(self.pose_arrival)[:10000]:
+                del self.pose_arrival[k]
         if pose is None:
             self.nonfinite += 1
 
@@ -224,9 +250,28 @@ class Monitor:
                 if max(abs(a - b) for a, b in zip(lengths, l0)) > bound * (1 + 1e-12) + 1e-15:
                     self.violation('rate_vs_stamps')
         self.prev = (stamp, list(lengths))
-        t_in = self.imu_arrival.get(stamp)
+        t_in = self.imu_arrival.get(stamp - self.offset_ns)
+        if t_in is None:
+            t_in = self.imu_arrival.get(stamp)
+            if t_in is not None:
+                self.offset_ns = 0
+        if t_in is None:
+            # After a time base that went back, inverse_kinematics adds a constant offset to
+            # keep its stamps increasing: the one difference to a recent vehicle stamp that
+            # two successive joint states share. (A fade sample, stamped by the clock, shares
+            # none.)
+            found = {stamp - s for s in self.recent_imu}
+            common = found & self.candidates if self.candidates else set()
+            self.candidates = found
+            if len(common) == 1:
+                self.offset_ns = common.pop()
+                self.candidates = None
+                t_in = self.imu_arrival.get(stamp - self.offset_ns)
         if t_in is not None:
             self.latencies.append(now - t_in)
+            self.latency_times.append(t_in)
+            t_pose = self.pose_arrival.get(stamp - self.offset_ns)
+            self.pose_latencies.append(math.nan if t_pose is None else t_pose - t_in)
 
     def on_diag(self, msg):
         for st in msg.status:
@@ -236,9 +281,44 @@ class Monitor:
                 self.ik_values = {v.key: v.value for v in st.values}
 
 
+def worst_latencies(mon, fuzzer_log, n=8):
+    """The ``n`` largest latencies, each with the fuzz event just before it (if within 1 s):
+    what a stall follows tells what causes it."""
+    events = []
+    try:
+        with open(fuzzer_log, encoding='utf-8') as fh:
+            for line in fh:
+                parts = line.split()
+                if len(parts) == 3 and parts[0] == 'event':
+                    events.append((float(parts[2]), parts[1]))
+    except OSError:
+        pass
+    if not mon.latencies:
+        return 'worst latencies: none'
+    lat = np.array(mon.latencies) * 1e3
+    pose = np.array(mon.pose_latencies) * 1e3
+    times = np.array(mon.latency_times)
+    t0 = times[0]
+    out = []
+    taken = []
+    for i in np.argsort(lat)[::-1]:
+        if len(out) == n:
+            break
+        if any(abs(times[i] - t) < 0.5 for t in taken):
+            continue                 # the same stall: its queued samples follow it
+        taken.append(times[i])
+        before = [(t, e) for t, e in events if t <= times[i]]
+        cause = ''
+        if before and times[i] - before[-1][0] < 1.0:
+            cause = f', {before[-1][1]} {1e3 * (times[i] - before[-1][0]):.0f} ms before'
+        out.append(f'{lat[i]:.1f} ms at {times[i] - t0:.1f} s (to platform/pose '
+                   f'{pose[i]:.1f} ms{cause})')
+    return 'worst latencies, one per stall: ' + '; '.join(out)
+
+
 def run_soak(duration_s, rate_hz, warmup_s, event_period_s, seed):
     domain = unique_domain_id(97)
-    params = {'*': {'rate_hz': rate_hz}}
+    params = {'inverse_kinematics': {'rate_hz': rate_hz}}
     config = cfg.default_config_path()
     geometry = cfg.platform_geometry(cfg.load_parameters(config))
     logs = tempfile.mkdtemp(prefix='soak_')
@@ -268,6 +348,12 @@ def run_soak(duration_s, rate_hz, warmup_s, event_period_s, seed):
                                 stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                                 stderr=open(os.path.join(logs, 'fuzzer.log'), 'w'))
         spin(20.0, lambda: node.count_publishers('vehicle/imu') >= 1)
+        # The monitor is the instrument: a full collection of its heap (rclpy, numpy: about
+        # 70 ms) between a vehicle sample and its joint state read as a 70 ms latency of the
+        # graph. What start-up made stays; the counting allocates nothing cyclic.
+        gc.collect()
+        gc.freeze()
+        watch_garbage_collection(float(os.environ.get('WASHOUT_ROS_GC_LOG_MS', '1e9')))
         pids = {**{n: p.pid for n, p in graph.processes.items()}, 'fuzzer': fuzz.pid}
         spin(min(warmup_s, duration_s / 2))
         rss0 = {n: _rss_mb(p) for n, p in pids.items()}
@@ -301,6 +387,7 @@ def run_soak(duration_s, rate_hz, warmup_s, event_period_s, seed):
     print(f'latency imu -> joint state of the same stamp: max {np.max(lat):.2f} ms, p99 '
           f'{np.percentile(lat, 99):.2f} ms, median {np.median(lat):.2f} ms '
           f'({len(mon.latencies)} pairs)')
+    print(worst_latencies(mon, os.path.join(logs, 'fuzzer.log')))
     print(f'limit violations: {mon.violations} {mon.violation_kinds}; NaN/Inf published: '
           f'{mon.nonfinite}; inverse_kinematics faults: {faults}')
     for n in pids:

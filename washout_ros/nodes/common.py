@@ -86,7 +86,7 @@ __all__ = [
     'washout_specs', 'platform_specs', 'OPTIONAL_DOUBLE_ARRAY', 'ShutdownSignals',
     'init_or_exit', 'with_default_params', 'report_undeclared', 'parameter_help',
     'print_help_if_asked', 'ConfigConsensus', 'EXIT_CONFIG', 'ros_arguments',
-    'check_params_file',
+    'check_params_file', 'watch_garbage_collection',
 ]
 
 RCLError = rclpy_implementation.RCLError
@@ -859,6 +859,31 @@ def spin_until_shutdown(executor, condition=None, stop=None, context=None):
             break
 
 
+def watch_garbage_collection(threshold_ms=None):
+    """With ``WASHOUT_ROS_GC_LOG_MS`` set (or ``threshold_ms``), print every garbage
+    collection longer than that many ms to stderr: to tell a collection from other stalls
+    when chasing a latency peak (``bench/soak.py``). Off by default."""
+    if threshold_ms is None:
+        text = os.environ.get('WASHOUT_ROS_GC_LOG_MS')
+        if not text:
+            return
+        threshold_ms = float(text)
+    import time
+    started = {}
+
+    def callback(phase, info):
+        if phase == 'start':
+            started['t'] = time.perf_counter()
+        elif 't' in started:
+            ms = (time.perf_counter() - started.pop('t')) * 1e3
+            if ms >= threshold_ms:
+                print(f'gc: generation {info["generation"]} took {ms:.1f} ms '
+                      f'({info["collected"]} collected) at {time.monotonic():.3f}',
+                      file=sys.stderr, flush=True)
+
+    gc.callbacks.append(callback)
+
+
 def run(factory, args=None, specs=None, default_params=True, until=None):
     """Start the node(s) of ``factory``, spin until Ctrl-C, SIGTERM or ``until(nodes)``, clean
     up; returns the exit code.
@@ -897,6 +922,7 @@ def run(factory, args=None, specs=None, default_params=True, until=None):
         # what the constructors allocated stays; later collections need not scan it
         gc.collect()
         gc.freeze()
+        watch_garbage_collection()
         ex = make_executor()
         for n in nodes:
             ex.add_node(n)
