@@ -316,9 +316,23 @@ def worst_latencies(mon, fuzzer_log, n=8):
     return 'worst latencies, one per stall: ' + '; '.join(out)
 
 
-def run_soak(duration_s, rate_hz, warmup_s, event_period_s, seed):
+def _renice(value):
+    """``os.nice(value)``; the value applied (0 when refused)."""
+    if not value:
+        return 0
+    try:
+        os.nice(value)
+    except OSError:
+        return 0
+    return value
+
+
+def run_soak(duration_s, rate_hz, warmup_s, event_period_s, seed, control_nice):
     domain = unique_domain_id(97)
-    params = {'inverse_kinematics': {'rate_hz': rate_hz}}
+    # The control path (the fuzzing sensor, washout_filter, inverse_kinematics) and this
+    # monitor get a core first (cpu_nice); the sensation evaluator keeps its default (+10).
+    params = {'inverse_kinematics': {'rate_hz': rate_hz, 'cpu_nice': control_nice},
+              'washout_filter': {'cpu_nice': control_nice}}
     config = cfg.default_config_path()
     geometry = cfg.platform_geometry(cfg.load_parameters(config))
     logs = tempfile.mkdtemp(prefix='soak_')
@@ -344,7 +358,8 @@ def run_soak(duration_s, rate_hz, warmup_s, event_period_s, seed):
                             and node.count_subscribers('platform/pose') >= 1))
         fuzz = subprocess.Popen([sys.executable, os.path.abspath(__file__), '--fuzzer',
                                  '--rate-hz', str(rate_hz), '--event-period-s',
-                                 str(event_period_s), '--seed', str(seed)], env=env,
+                                 str(event_period_s), '--seed', str(seed), '--control-nice',
+                                 str(control_nice)], env=env,
                                 stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                                 stderr=open(os.path.join(logs, 'fuzzer.log'), 'w'))
         spin(20.0, lambda: node.count_publishers('vehicle/imu') >= 1)
@@ -354,9 +369,11 @@ def run_soak(duration_s, rate_hz, warmup_s, event_period_s, seed):
         gc.collect()
         gc.freeze()
         watch_garbage_collection(float(os.environ.get('WASHOUT_ROS_GC_LOG_MS', '1e9')))
+        reniced = _renice(control_nice)
         pids = {**{n: p.pid for n, p in graph.processes.items()}, 'fuzzer': fuzz.pid}
         spin(min(warmup_s, duration_s / 2))
         rss0 = {n: _rss_mb(p) for n, p in pids.items()}
+        load0 = os.getloadavg()[0]
         t_start = time.monotonic()
         spin(duration_s)
         elapsed = time.monotonic() - t_start
@@ -394,7 +411,8 @@ def run_soak(duration_s, rate_hz, warmup_s, event_period_s, seed):
         print(f'RSS {n}: {rss0[n]:.1f} MB -> {rss1[n]:.1f} MB ({rss1[n] - rss0[n]:+.1f} MB)')
     growth = max(rss1[n] - rss0[n] for n in pids)
     summary = {
-        'duration_s': f'{elapsed:.0f}', 'rate_hz': f'{rate_hz:g}',
+        'duration_s': f'{elapsed:.0f}', 'rate_hz': f'{rate_hz:g}', 'control_nice': reniced,
+        'load_avg_1min': f'{load0:.1f}->{os.getloadavg()[0]:.1f}',
         'imu_in': mon.counts['imu_in'], 'poses_out': mon.counts['poses_out'],
         'joint_states_out': mon.counts['joint_states_out'],
         'sensations_out': mon.counts['sensations_out'],
@@ -417,11 +435,17 @@ def main(argv=None):
     ap.add_argument('--event-period-s', type=float, default=2.0,
                     help='mean time between fuzz events, s')
     ap.add_argument('--seed', type=int, default=1)
+    ap.add_argument('--control-nice', type=int, default=-10,
+                    help='cpu_nice of washout_filter and inverse_kinematics, and the niceness of '
+                         'the fuzzer and this monitor (0: ordinary priority; below 0 needs '
+                         'root, else it is refused and reported as 0)')
     ap.add_argument('--fuzzer', action='store_true', help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.fuzzer:
+        _renice(a.control_nice)
         return fuzzer(int(a.rate_hz), a.event_period_s, a.seed)
-    return run_soak(a.duration_s, a.rate_hz, a.warmup_s, a.event_period_s, a.seed)
+    return run_soak(a.duration_s, a.rate_hz, a.warmup_s, a.event_period_s, a.seed,
+                    a.control_nice)
 
 
 if __name__ == '__main__':

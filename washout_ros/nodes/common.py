@@ -46,6 +46,7 @@ import math
 import os
 import signal
 import sys
+import time
 
 import numpy as np
 from rcl_interfaces.msg import (
@@ -86,7 +87,8 @@ __all__ = [
     'washout_specs', 'platform_specs', 'OPTIONAL_DOUBLE_ARRAY', 'ShutdownSignals',
     'init_or_exit', 'with_default_params', 'report_undeclared', 'parameter_help',
     'print_help_if_asked', 'ConfigConsensus', 'EXIT_CONFIG', 'ros_arguments',
-    'check_params_file', 'watch_garbage_collection',
+    'check_params_file', 'watch_garbage_collection', 'Throttle', 'prime_logging',
+    'nice_spec', 'apply_nice', 'node_factory',
 ]
 
 RCLError = rclpy_implementation.RCLError
@@ -261,17 +263,96 @@ def validator(node, specs, build):
     return callback
 
 
+class Throttle:
+    """At most one log line per key and ``period_s``, deciding before rclpy is called.
+
+    rclpy's own ``throttle_duration_sec`` is decided inside the logger, after it has found the
+    calling frame with ``inspect.getframeinfo`` (source lookup, ``realpath`` of every module
+    on the first call): 20-100 ms the first time, tens of microseconds every time after,
+    also for the calls it then drops. A node that drops every sample of a burst at 1 kHz
+    (``fading_after_fault`` for two seconds) spent its time there. Here a dropped line costs
+    one dictionary look-up and a clock read.
+    """
+
+    def __init__(self, logger, period_s=1.0):
+        self._logger = logger
+        self._period_s = float(period_s)
+        self._next = {}
+
+    def due(self, key):
+        """True (and the key's next slot taken) when a line for ``key`` may be logged now."""
+        now = time.monotonic()
+        if now < self._next.get(key, 0.0):
+            return False
+        self._next[key] = now + self._period_s
+        return True
+
+    def warning(self, key, message):
+        if self.due(key):
+            self._logger.warning(message)
+
+    def error(self, key, message):
+        if self.due(key):
+            self._logger.error(message)
+
+
+def nice_spec(default):
+    """The ``cpu_nice`` parameter of a node run as its own process."""
+    return Spec('cpu_nice', default, 'niceness this process adds to itself at start-up when '
+                'run as its own executable (0: none; below 0 needs root or CAP_SYS_NICE, and '
+                'is refused with a warning otherwise): the control path (washout_filter, '
+                'inverse_kinematics) may go below 0 so that it gets a core first on a busy '
+                'machine; sensation_evaluator, which only monitors, goes above', -20, 19,
+                read_only=True)
+
+
+def apply_nice(node):
+    """``os.nice(cpu_nice)`` for a node that runs alone in its process (its ``main``)."""
+    value = node.get_parameter('cpu_nice').value
+    if not value:
+        return 0
+    try:
+        os.nice(value)
+    except OSError as exc:
+        node.get_logger().warning(f'cpu_nice {value} refused ({exc.strerror}); running at the '
+                                  'ordinary priority')
+        return 0
+    return value
+
+
+def node_factory(cls):
+    """A factory for :func:`run`: the node, then its ``cpu_nice`` applied."""
+    def factory():
+        node = cls()
+        apply_nice(node)
+        return node
+
+    factory.__module__ = cls.__module__
+    return factory
+
+
+def prime_logging():
+    """Fill ``inspect``'s module caches now, at start-up: the first log line of a node
+    otherwise pays for them (about 24 ms of CPU, measured on a dropped NaN sample)."""
+    import inspect
+    inspect.getframeinfo(inspect.currentframe())
+
+
 class DropCounter:
-    """Counts dropped messages per reason and warns, throttled to one line per second."""
+    """Counts dropped messages per reason and warns, throttled to one line per second and
+    reason (:class:`Throttle`)."""
 
     def __init__(self, node):
-        self._logger = node.get_logger()
+        self._throttle = Throttle(node.get_logger(), 1.0)
         self.counts = {}
 
     def drop(self, reason, detail=''):
-        self.counts[reason] = self.counts.get(reason, 0) + 1
-        self._logger.warning(f'dropped a message: {reason}{": " + detail if detail else ""} '
-                             f'({self.counts[reason]} so far)', throttle_duration_sec=1.0)
+        count = self.counts.get(reason, 0) + 1
+        self.counts[reason] = count
+        if self._throttle.due(reason):
+            self._throttle._logger.warning(
+                f'dropped a message: {reason}{": " + detail if detail else ""} '
+                f'({count} so far)')
 
     @property
     def total(self):
@@ -845,14 +926,32 @@ def spin_until_shutdown(executor, condition=None, stop=None, context=None):
     ``condition()`` holds.
 
     ``spin_once`` in a loop rather than ``spin()``: the EventsExecutor's ``spin()`` of this
-    rclpy neither dispatches timers nor returns when the context shuts down. A callback that was
+    rclpy neither dispatches timers nor returns when the context shuts down. With
+    ``WASHOUT_ROS_SLOW_CALLBACK_MS`` set, every ``spin_once`` that used more CPU than that is
+    printed to stderr (to find a callback that stalls the stream). A callback that was
     already due when someone else shut the context down may fail on its invalidated
     publisher; that is the shutdown, not an error.
     """
     ok = rclpy.ok if context is None else context.ok
+    slow_ms = float(os.environ.get('WASHOUT_ROS_SLOW_CALLBACK_MS') or 0.0)
+    if slow_ms:
+        import time
+        spin_once = executor.spin_once
+
+        def spin_and_time(timeout_sec):
+            # CPU time of this thread, not wall time: a callback that computes for long, as
+            # opposed to one that waits for a core or for a message
+            t0 = time.thread_time()
+            spin_once(timeout_sec=timeout_sec)
+            ms = (time.thread_time() - t0) * 1e3
+            if ms >= slow_ms:
+                print(f'slow callback: {ms:.1f} ms of CPU at {time.monotonic():.3f}',
+                      file=sys.stderr, flush=True)
+    else:
+        spin_and_time = executor.spin_once
     while ok() and not stop and not (condition is not None and condition()):
         try:
-            executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
+            spin_and_time(timeout_sec=SPIN_TIMEOUT_S)
         except RCLError:
             if ok() and not stop:
                 raise
@@ -919,6 +1018,7 @@ def run(factory, args=None, specs=None, default_params=True, until=None):
         built = factory()
         nodes = list(built) if isinstance(built, (list, tuple)) else [built]
         report_undeclared(nodes, argv)
+        prime_logging()
         # what the constructors allocated stays; later collections need not scan it
         gc.collect()
         gc.freeze()

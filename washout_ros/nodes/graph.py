@@ -41,6 +41,7 @@ from washout_ros.nodes.common import (
     EXIT_CONFIG,
     init_or_exit,
     make_executor,
+    prime_logging,
     print_help_if_asked,
     report_undeclared,
     ShutdownSignals,
@@ -113,6 +114,7 @@ def main(args=None):
         nodes = build_graph()
         vehicle, _, _, evaluator = nodes
         report_undeclared(nodes, argv)
+        prime_logging()
         gc.collect()
         gc.freeze()
         executor = make_executor()

@@ -63,6 +63,7 @@ QoS: :mod:`washout_ros.nodes.common`.
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
+import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -88,11 +89,14 @@ from washout_ros.nodes.common import (
     DropCounter,
     LOW_RATE_QOS,
     MARKER_QOS,
+    nice_spec,
+    node_factory,
     platform_specs,
     run,
     SENSOR_QOS,
     Spec,
     STREAM_QOS,
+    Throttle,
     validator,
 )
 
@@ -131,6 +135,7 @@ def specs():
              read_only=True),
         Spec('command_joints', list(LEG_NAMES), "order of the values in a length command: the "
              "controller's joints list, a permutation of leg_1 ... leg_6", read_only=True),
+        nice_spec(0),
     ]
 
 
@@ -151,6 +156,11 @@ class InverseKinematicsNode(Node):
         PoseLimiter(self.geometry).step([0.0] * 6, 0.01)
         markers.platform_joints_in_base(self.geometry, [0.0] * 6)
         forward_kinematics(self.geometry, self.geometry.neutral_lengths_m)    # the fault fade
+        # ... exactly as the fade calls it (array lengths, warm start), and the fade itself
+        warm = NeutralFade(self.geometry.neutral_lengths_m, 10**9,
+                           self.geometry.neutral_lengths_m)
+        forward_kinematics(self.geometry, warm.value(5 * 10**8), np.zeros(6))
+        warm.done(0)
         self._first_dt_s = 1.0 / p['rate_hz']
         self._last_stamp_ns = None
         self._latest = None           # (stamp_ns, pose, lengths) of the last sample
@@ -158,6 +168,7 @@ class InverseKinematicsNode(Node):
         self._base_frame = p['base_frame_id']
         self.samples = 0
         self._drops = DropCounter(self)
+        self._log = Throttle(self.get_logger(), 1.0)
         self._drops_reported = 0
         self._reset_period()
         self._monitor = FaultMonitor(int(round(p['input_timeout_s'] * 1e9)),
@@ -269,8 +280,8 @@ class InverseKinematicsNode(Node):
         self._fade_pose = NeutralFade(self._limiter.pose, self._fade_ns)
         self._fade_clock0_ns = now_ns
         self._fade_stamp0_ns = self._last_out_ns if self._last_out_ns is not None else now_ns
-        self.get_logger().error(f'fault ({reason}): fading to neutral over '
-                                f'{self._fade_ns * 1e-9:g} s', throttle_duration_sec=1.0)
+        self._log.error('fault', f'fault ({reason}): fading to neutral over '
+                        f'{self._fade_ns * 1e-9:g} s')
         self._publish_diagnostics(reset=False)
 
     def _resume(self, stamp_ns):
@@ -280,8 +291,7 @@ class InverseKinematicsNode(Node):
         # the output stays strictly increasing even when the input's time base went back
         self._offset_ns = 0 if last_out is None or stamp_ns > last_out else \
             last_out + self._period_ns - stamp_ns
-        self.get_logger().warning('valid input again: resuming from neutral',
-                                  throttle_duration_sec=1.0)
+        self._log.warning('resume', 'valid input again: resuming from neutral')
         self._publish_diagnostics(reset=False)
 
     def _on_fault_tick(self):
@@ -367,7 +377,7 @@ class InverseKinematicsNode(Node):
 
 
 def main(args=None):
-    return run(InverseKinematicsNode, args, specs())
+    return run(node_factory(InverseKinematicsNode), args, specs())
 
 
 if __name__ == '__main__':

@@ -62,6 +62,8 @@ from washout_ros.nodes.common import (
     declare,
     DropCounter,
     LOW_RATE_QOS,
+    nice_spec,
+    node_factory,
     platform_specs,
     run,
     SENSOR_QOS,
@@ -95,6 +97,11 @@ def specs():
              60.0, read_only=True),
         Spec('vehicle_buffer_s', 2.0, 'how long vehicle samples wait for their joint state, s '
              '(stamp time)', 0.01, 60.0, read_only=True),
+        # Pairing a time base's worth of waiting joint states (a bag restarted, a clock
+        # jump) runs forward kinematics on up to vehicle_buffer_s of samples at once: tens of
+        # ms of CPU, during which, on two cores, the washout filter and the inverse kinematics
+        # queued behind it (bench/soak.py). Lowering one's own priority needs no privilege.
+        nice_spec(10),
     ]
 
 
@@ -312,7 +319,7 @@ class SensationEvaluatorNode(Node):
 
 
 def main(args=None):
-    return run(SensationEvaluatorNode, args, specs() + occupant_specs(['<o>']))
+    return run(node_factory(SensationEvaluatorNode), args, specs() + occupant_specs(['<o>']))
 
 
 if __name__ == '__main__':

@@ -40,6 +40,7 @@ from washout_ros.nodes.common import (
     run,
     Spec,
     STREAM_QOS,
+    Throttle,
     validator,
 )
 
@@ -131,6 +132,7 @@ class VehicleModelNode(Node):
         self._command_ns = None
         self._timeout_ns = int(p['cmd_vel_timeout_s'] * 1e9)
 
+        self._log = Throttle(self.get_logger(), 1.0)
         self._writer = cv.ImuWriter(p['frame_id'])
         self._pub = self.create_publisher(Imu, 'vehicle/imu', STREAM_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', LOW_RATE_QOS)
@@ -156,8 +158,7 @@ class VehicleModelNode(Node):
     def _on_cmd(self, msg):
         v, r = msg.linear.x, msg.angular.z
         if not cv.finite(v, r):
-            self.get_logger().warning('ignored a cmd_vel with NaN or Inf',
-                                      throttle_duration_sec=1.0)
+            self._log.warning('cmd_vel', 'ignored a cmd_vel with NaN or Inf')
             return
         self._command = (v, r)
         self._command_ns = self.get_clock().now().nanoseconds
@@ -184,9 +185,8 @@ class VehicleModelNode(Node):
         # with their own stamps), so the stream stays regular and complete.
         target = (now_ns - self._t0_ns + self._period_ns // 2) // self._period_ns
         if target - self._k > MAX_BURST:
-            self.get_logger().warning(
-                f'fell {target - self._k} samples behind the clock; skipping to the present',
-                throttle_duration_sec=1.0)
+            self._log.warning('behind', f'fell {target - self._k} samples behind the clock; '
+                              'skipping to the present')
             self._k = target - 1
         for k in range(self._k + 1, target + 1):
             if not self._publish(k, now_ns):

@@ -68,10 +68,13 @@ from washout_ros.nodes.common import (
     declare,
     DropCounter,
     LOW_RATE_QOS,
+    nice_spec,
+    node_factory,
     run,
     SENSOR_QOS,
     Spec,
     STREAM_QOS,
+    Throttle,
     validator,
     values,
     washout_specs,
@@ -97,6 +100,7 @@ def specs():
              read_only=True),
         Spec('max_gap_s', DEFAULT_MAX_GAP_S, 'a stamp jump larger than this (forward or back) '
              'resets the filters, s', 0.001, 3600.0, read_only=True),
+        nice_spec(0),
     ]
 
 
@@ -209,6 +213,7 @@ class WashoutFilterNode(Node):
         self.resets = {}
         self.samples = 0
         self._drops = DropCounter(self)
+        self._log = Throttle(self.get_logger(), 1.0)
         self._drops_reported = 0
         self._resets_reported = 0
 
@@ -299,7 +304,7 @@ class WashoutFilterNode(Node):
     def _reset(self, reason, detail):
         """Restart the filters from the next sample (module doc, *Gaps*)."""
         self.resets[reason] = self.resets.get(reason, 0) + 1
-        self.get_logger().warning(f'filters reset: {detail}', throttle_duration_sec=1.0)
+        self._log.warning('reset', f'filters reset: {detail}')
         if self._ramp is not None:
             self._set_position(self._ramp.end)
             self._ramp = None
@@ -337,7 +342,7 @@ class WashoutFilterNode(Node):
 
 
 def main(args=None):
-    return run(WashoutFilterNode, args, specs())
+    return run(node_factory(WashoutFilterNode), args, specs())
 
 
 if __name__ == '__main__':
