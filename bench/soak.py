@@ -21,7 +21,6 @@ was violated, a NaN/Inf was published or a process died.
 """
 
 import argparse
-import collections
 import gc
 import math
 import os
@@ -186,9 +185,8 @@ class Monitor:
         self.latency_times = []
         self.pose_arrival = {}
         self.pose_latencies = []     # imu -> pose of the same stamp, s (NaN: not seen)
-        self.recent_imu = collections.deque(maxlen=500)
         self.offset_ns = 0           # inverse_kinematics' stamp offset (after a time base
-        self.candidates = None       # went back), inferred from two joint states
+                                     # went back), from its diagnostics
         self.prev = None
         self.ik_values = {}
         self.ik_levels = set()
@@ -200,6 +198,13 @@ class Monitor:
                                  raw=True)
         node.create_subscription(DiagnosticArray, 'diagnostics', self.on_diag, DEEP)
 
+    def window(self, t_start, t_end):
+        """Keep the latencies of vehicle samples that arrived in ``[t_start, t_end]``."""
+        keep = [i for i, t in enumerate(self.latency_times) if t_start <= t <= t_end]
+        self.latencies = [self.latencies[i] for i in keep]
+        self.pose_latencies = [self.pose_latencies[i] for i in keep]
+        self.latency_times = [self.latency_times[i] for i in keep]
+
     def violation(self, kind):
         self.violations += 1
         self.violation_kinds[kind] = self.violation_kinds.get(kind, 0) + 1
@@ -208,7 +213,6 @@ class Monitor:
         stamp, _, _ = cv.imu_from_bytes(data)
         self.counts['imu_in'] += 1
         self.imu_arrival[stamp] = time.monotonic()
-        self.recent_imu.append(stamp)
         if len(self.imu_arrival) > 20000:
             for k in list(self.imu_arrival)[:10000]:
                 del self.imu_arrival[k]
@@ -250,27 +254,19 @@ class Monitor:
                 if max(abs(a - b) for a, b in zip(lengths, l0)) > bound * (1 + 1e-12) + 1e-15:
                     self.violation('rate_vs_stamps')
         self.prev = (stamp, list(lengths))
-        t_in = self.imu_arrival.get(stamp - self.offset_ns)
-        if t_in is None:
-            t_in = self.imu_arrival.get(stamp)
-            if t_in is not None:
-                self.offset_ns = 0
-        if t_in is None:
-            # After a time base that went back, inverse_kinematics adds a constant offset to
-            # keep its stamps increasing: the one difference to a recent vehicle stamp that
-            # two successive joint states share. (A fade sample, stamped by the clock, shares
-            # none.)
-            found = {stamp - s for s in self.recent_imu}
-            common = found & self.candidates if self.candidates else set()
-            self.candidates = found
-            if len(common) == 1:
-                self.offset_ns = common.pop()
-                self.candidates = None
-                t_in = self.imu_arrival.get(stamp - self.offset_ns)
+        # After a time base that went back, inverse_kinematics adds a constant offset to keep
+        # its stamps increasing (stamp_offset_ns on diagnostics, sent as it resumes); fade
+        # samples have stamps of their own and answer no vehicle sample.
+        # The offset known here may be stale by one resume, and the other stamp may name a
+        # sample of an older time base still in the table: the answer is the candidate that
+        # arrived last.
+        arrivals = [(t, k) for k in {stamp - self.offset_ns, stamp}
+                    if (t := self.imu_arrival.get(k)) is not None]
+        t_in, key = max(arrivals) if arrivals else (None, None)
         if t_in is not None:
             self.latencies.append(now - t_in)
             self.latency_times.append(t_in)
-            t_pose = self.pose_arrival.get(stamp - self.offset_ns)
+            t_pose = self.pose_arrival.get(key)
             self.pose_latencies.append(math.nan if t_pose is None else t_pose - t_in)
 
     def on_diag(self, msg):
@@ -279,6 +275,8 @@ class Monitor:
                 self.ik_levels.add(int.from_bytes(st.level, 'little')
                                    if isinstance(st.level, bytes) else int(st.level))
                 self.ik_values = {v.key: v.value for v in st.values}
+                if 'stamp_offset_ns' in self.ik_values:
+                    self.offset_ns = int(self.ik_values['stamp_offset_ns'])
 
 
 def worst_latencies(mon, fuzzer_log, n=8):
@@ -376,7 +374,8 @@ def run_soak(duration_s, rate_hz, warmup_s, event_period_s, seed, control_nice):
         load0 = os.getloadavg()[0]
         t_start = time.monotonic()
         spin(duration_s)
-        elapsed = time.monotonic() - t_start
+        t_end = time.monotonic()
+        elapsed = t_end - t_start
         rss1 = {n: _rss_mb(p) for n, p in pids.items()}
         alive = len(graph.alive()) + (fuzz.poll() is None)
         fuzz.terminate()
@@ -395,6 +394,9 @@ def run_soak(duration_s, rate_hz, warmup_s, event_period_s, seed, control_nice):
         node.destroy_node()
         rclpy.shutdown(context=ctx)
 
+    # latency over the run: from the start, after the warm-up, to the end, before the fuzzer
+    # is stopped (what is in flight then is the shutdown)
+    mon.window(t_start, t_end)
     lat = np.array(mon.latencies) * 1e3 if mon.latencies else np.array([math.nan])
     faults = {k[len('faults_'):]: v for k, v in mon.ik_values.items() if k.startswith('faults_')}
     print(f'logs: {logs}; exit codes {codes}')

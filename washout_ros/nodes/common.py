@@ -28,6 +28,8 @@ QoS of every endpoint (the table for the README; all volatile, keep last N)
 | `sensation/fidelity` | sensation_evaluator | pub | reliable, 10 | about 1 Hz |
 | `diagnostics` | all four | pub | reliable, 10 | the `/diagnostics` convention |
 | `platform/markers` | inverse_kinematics | pub | reliable, 5 | RViz/Foxglove default |
+| `platform/length_commands` | inverse_kinematics | pub | reliable, 10 | ros2_control input |
+| `diagnostics` | all four | sub | reliable, 10 | configuration check |
 
 ``qos_profile_sensor_data`` keeps 5 samples: 5 ms at 1 kHz, less than a scheduling hiccup of a
 Python process on a loaded two-core machine. Measured with ``bench/live_graph.py`` at 1 kHz:

@@ -58,6 +58,13 @@ checks both.
 platform and the six actuators in ``base_frame_id``, actuators coloured by how close they are
 to a limit (:mod:`washout_ros.nodes.markers`).
 
+Length commands for ros2_control (``publish_commands``, off by default): every published
+sample's lengths also go out as ``std_msgs/Float64MultiArray`` on ``command_topic``, ``data[i]``
+the length of ``command_joints[i]`` (a permutation of ``leg_1`` ... ``leg_6``), empty layout:
+the input of ``forward_command_controller`` (``~/commands``). Off by default because a forward
+command controller moves hardware on whatever arrives: starting the graph for a demo or a
+replay must not drive a platform that happens to listen.
+
 QoS: :mod:`washout_ros.nodes.common`.
 """
 
@@ -352,7 +359,7 @@ class InverseKinematicsNode(Node):
                   'min_rate_fraction': self._min_scale[2], 'dropped': dropped,
                   **self._drops.as_values(), 'fault_state': self.state,
                   'fault_reason': self._monitor.reason or '', 'stamp_offset_s':
-                  self._offset_ns * 1e-9,
+                  self._offset_ns * 1e-9, 'stamp_offset_ns': self._offset_ns,
                   **{f'faults_{k}': v for k, v in sorted(self.faults.items())}}
         if self._latest is not None:
             for name, c in zip(LEG_NAMES, self._closeness()):
