@@ -21,6 +21,7 @@ was violated, a NaN/Inf was published or a process died.
 """
 
 import argparse
+import gc
 import math
 import os
 import subprocess
@@ -33,10 +34,17 @@ import rclpy
 from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 
 from washout_ros import conversions as cv
 from washout_ros.core import config as cfg
-from washout_ros.nodes.common import make_executor, spin_until_shutdown, STREAM_QOS
+from washout_ros.nodes.common import (
+    make_executor,
+    ShutdownSignals,
+    spin_until_shutdown,
+    STREAM_QOS,
+    watch_garbage_collection,
+)
 from washout_ros.nodes.processes import DOWNSTREAM, GraphProcesses, unique_domain_id
 
 __all__ = ['main']
@@ -55,7 +63,8 @@ EVENTS = ('nan', 'inf', 'huge', 'repeat', 'back', 'jump', 'jump_back', 'burst', 
 def fuzzer(rate_hz, event_period_s, seed):
     from sensor_msgs.msg import Imu
 
-    rclpy.init()
+    stop = ShutdownSignals().install()
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node('imu_fuzzer')
     writer = cv.ImuWriter('base_link')
     rng = np.random.default_rng(seed)
@@ -94,6 +103,8 @@ def fuzzer(rate_hz, event_period_s, seed):
             if now >= state['next_event_ns']:
                 state['next_event_ns'] = now + int(rng.exponential(event_period_s) * 1e9)
                 event = EVENTS[int(rng.integers(len(EVENTS)))]
+                # for the monitor's report of what came before the worst latencies
+                print(f'event {event} {time.monotonic():.6f}', file=sys.stderr, flush=True)
                 if event == 'nan':
                     f[int(rng.integers(3))] = math.nan
                 elif event == 'inf':
@@ -128,13 +139,16 @@ def fuzzer(rate_hz, event_period_s, seed):
     node.create_timer(1.0 / rate_hz, tick)
     ex = make_executor()
     ex.add_node(node)
+    gc.collect()
+    gc.freeze()
     try:
-        spin_until_shutdown(ex)
+        spin_until_shutdown(ex, stop=stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
+        stop.ignore_from_now_on()
     return 0
 
 
@@ -168,6 +182,11 @@ class Monitor:
         self.nonfinite = 0
         self.imu_arrival = {}
         self.latencies = []
+        self.latency_times = []
+        self.pose_arrival = {}
+        self.pose_latencies = []     # imu -> pose of the same stamp, s (NaN: not seen)
+        self.offset_ns = 0           # inverse_kinematics' stamp offset (after a time base
+                                     # went back), from its diagnostics
         self.prev = None
         self.ik_values = {}
         self.ik_levels = set()
@@ -178,6 +197,13 @@ class Monitor:
         node.create_subscription(Imu, 'sensation/driver/simulator', self.on_sensation, DEEP,
                                  raw=True)
         node.create_subscription(DiagnosticArray, 'diagnostics', self.on_diag, DEEP)
+
+    def window(self, t_start, t_end):
+        """Keep the latencies of vehicle samples that arrived in ``[t_start, t_end]``."""
+        keep = [i for i, t in enumerate(self.latency_times) if t_start <= t <= t_end]
+        self.latencies = [self.latencies[i] for i in keep]
+        self.pose_latencies = [self.pose_latencies[i] for i in keep]
+        self.latency_times = [self.latency_times[i] for i in keep]
 
     def violation(self, kind):
         self.violations += 1
@@ -192,8 +218,12 @@ class Monitor:
                 del self.imu_arrival[k]
 
     def on_pose(self, data):
-        _, pose = cv.pose_from_bytes(data)
+        stamp, pose = cv.pose_from_bytes(data)
         self.counts['poses_out'] += 1
+        self.pose_arrival[stamp] = time.monotonic()
+        if len(self.pose_arrival) > 20000:
+            for k in list(self.pose_arrival)[:10000]:
+                del self.pose_arrival[k]
         if pose is None:
             self.nonfinite += 1
 
@@ -224,9 +254,20 @@ class Monitor:
                 if max(abs(a - b) for a, b in zip(lengths, l0)) > bound * (1 + 1e-12) + 1e-15:
                     self.violation('rate_vs_stamps')
         self.prev = (stamp, list(lengths))
-        t_in = self.imu_arrival.get(stamp)
+        # After a time base that went back, inverse_kinematics adds a constant offset to keep
+        # its stamps increasing (stamp_offset_ns on diagnostics, sent as it resumes); fade
+        # samples have stamps of their own and answer no vehicle sample.
+        # The offset known here may be stale by one resume, and the other stamp may name a
+        # sample of an older time base still in the table: the answer is the candidate that
+        # arrived last.
+        arrivals = [(t, k) for k in {stamp - self.offset_ns, stamp}
+                    if (t := self.imu_arrival.get(k)) is not None]
+        t_in, key = max(arrivals) if arrivals else (None, None)
         if t_in is not None:
             self.latencies.append(now - t_in)
+            self.latency_times.append(t_in)
+            t_pose = self.pose_arrival.get(key)
+            self.pose_latencies.append(math.nan if t_pose is None else t_pose - t_in)
 
     def on_diag(self, msg):
         for st in msg.status:
@@ -234,11 +275,62 @@ class Monitor:
                 self.ik_levels.add(int.from_bytes(st.level, 'little')
                                    if isinstance(st.level, bytes) else int(st.level))
                 self.ik_values = {v.key: v.value for v in st.values}
+                if 'stamp_offset_ns' in self.ik_values:
+                    self.offset_ns = int(self.ik_values['stamp_offset_ns'])
 
 
-def run_soak(duration_s, rate_hz, warmup_s, event_period_s, seed):
+def worst_latencies(mon, fuzzer_log, n=8):
+    """The ``n`` largest latencies, each with the fuzz event just before it (if within 1 s):
+    what a stall follows tells what causes it."""
+    events = []
+    try:
+        with open(fuzzer_log, encoding='utf-8') as fh:
+            for line in fh:
+                parts = line.split()
+                if len(parts) == 3 and parts[0] == 'event':
+                    events.append((float(parts[2]), parts[1]))
+    except OSError:
+        pass
+    if not mon.latencies:
+        return 'worst latencies: none'
+    lat = np.array(mon.latencies) * 1e3
+    pose = np.array(mon.pose_latencies) * 1e3
+    times = np.array(mon.latency_times)
+    t0 = times[0]
+    out = []
+    taken = []
+    for i in np.argsort(lat)[::-1]:
+        if len(out) == n:
+            break
+        if any(abs(times[i] - t) < 0.5 for t in taken):
+            continue                 # the same stall: its queued samples follow it
+        taken.append(times[i])
+        before = [(t, e) for t, e in events if t <= times[i]]
+        cause = ''
+        if before and times[i] - before[-1][0] < 1.0:
+            cause = f', {before[-1][1]} {1e3 * (times[i] - before[-1][0]):.0f} ms before'
+        out.append(f'{lat[i]:.1f} ms at {times[i] - t0:.1f} s (to platform/pose '
+                   f'{pose[i]:.1f} ms{cause})')
+    return 'worst latencies, one per stall: ' + '; '.join(out)
+
+
+def _renice(value):
+    """``os.nice(value)``; the value applied (0 when refused)."""
+    if not value:
+        return 0
+    try:
+        os.nice(value)
+    except OSError:
+        return 0
+    return value
+
+
+def run_soak(duration_s, rate_hz, warmup_s, event_period_s, seed, control_nice):
     domain = unique_domain_id(97)
-    params = {'*': {'rate_hz': rate_hz}}
+    # The control path (the fuzzing sensor, washout_filter, inverse_kinematics) and this
+    # monitor get a core first (cpu_nice); the sensation evaluator keeps its default (+10).
+    params = {'inverse_kinematics': {'rate_hz': rate_hz, 'cpu_nice': control_nice},
+              'washout_filter': {'cpu_nice': control_nice}}
     config = cfg.default_config_path()
     geometry = cfg.platform_geometry(cfg.load_parameters(config))
     logs = tempfile.mkdtemp(prefix='soak_')
@@ -264,16 +356,26 @@ def run_soak(duration_s, rate_hz, warmup_s, event_period_s, seed):
                             and node.count_subscribers('platform/pose') >= 1))
         fuzz = subprocess.Popen([sys.executable, os.path.abspath(__file__), '--fuzzer',
                                  '--rate-hz', str(rate_hz), '--event-period-s',
-                                 str(event_period_s), '--seed', str(seed)], env=env,
+                                 str(event_period_s), '--seed', str(seed), '--control-nice',
+                                 str(control_nice)], env=env,
                                 stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                                 stderr=open(os.path.join(logs, 'fuzzer.log'), 'w'))
         spin(20.0, lambda: node.count_publishers('vehicle/imu') >= 1)
+        # The monitor is the instrument: a full collection of its heap (rclpy, numpy: about
+        # 70 ms) between a vehicle sample and its joint state read as a 70 ms latency of the
+        # graph. What start-up made stays; the counting allocates nothing cyclic.
+        gc.collect()
+        gc.freeze()
+        watch_garbage_collection(float(os.environ.get('WASHOUT_ROS_GC_LOG_MS', '1e9')))
+        reniced = _renice(control_nice)
         pids = {**{n: p.pid for n, p in graph.processes.items()}, 'fuzzer': fuzz.pid}
         spin(min(warmup_s, duration_s / 2))
         rss0 = {n: _rss_mb(p) for n, p in pids.items()}
+        load0 = os.getloadavg()[0]
         t_start = time.monotonic()
         spin(duration_s)
-        elapsed = time.monotonic() - t_start
+        t_end = time.monotonic()
+        elapsed = t_end - t_start
         rss1 = {n: _rss_mb(p) for n, p in pids.items()}
         alive = len(graph.alive()) + (fuzz.poll() is None)
         fuzz.terminate()
@@ -292,6 +394,9 @@ def run_soak(duration_s, rate_hz, warmup_s, event_period_s, seed):
         node.destroy_node()
         rclpy.shutdown(context=ctx)
 
+    # latency over the run: from the start, after the warm-up, to the end, before the fuzzer
+    # is stopped (what is in flight then is the shutdown)
+    mon.window(t_start, t_end)
     lat = np.array(mon.latencies) * 1e3 if mon.latencies else np.array([math.nan])
     faults = {k[len('faults_'):]: v for k, v in mon.ik_values.items() if k.startswith('faults_')}
     print(f'logs: {logs}; exit codes {codes}')
@@ -301,13 +406,15 @@ def run_soak(duration_s, rate_hz, warmup_s, event_period_s, seed):
     print(f'latency imu -> joint state of the same stamp: max {np.max(lat):.2f} ms, p99 '
           f'{np.percentile(lat, 99):.2f} ms, median {np.median(lat):.2f} ms '
           f'({len(mon.latencies)} pairs)')
+    print(worst_latencies(mon, os.path.join(logs, 'fuzzer.log')))
     print(f'limit violations: {mon.violations} {mon.violation_kinds}; NaN/Inf published: '
           f'{mon.nonfinite}; inverse_kinematics faults: {faults}')
     for n in pids:
         print(f'RSS {n}: {rss0[n]:.1f} MB -> {rss1[n]:.1f} MB ({rss1[n] - rss0[n]:+.1f} MB)')
     growth = max(rss1[n] - rss0[n] for n in pids)
     summary = {
-        'duration_s': f'{elapsed:.0f}', 'rate_hz': f'{rate_hz:g}',
+        'duration_s': f'{elapsed:.0f}', 'rate_hz': f'{rate_hz:g}', 'control_nice': reniced,
+        'load_avg_1min': f'{load0:.1f}->{os.getloadavg()[0]:.1f}',
         'imu_in': mon.counts['imu_in'], 'poses_out': mon.counts['poses_out'],
         'joint_states_out': mon.counts['joint_states_out'],
         'sensations_out': mon.counts['sensations_out'],
@@ -330,11 +437,17 @@ def main(argv=None):
     ap.add_argument('--event-period-s', type=float, default=2.0,
                     help='mean time between fuzz events, s')
     ap.add_argument('--seed', type=int, default=1)
+    ap.add_argument('--control-nice', type=int, default=-10,
+                    help='cpu_nice of washout_filter and inverse_kinematics, and the niceness of '
+                         'the fuzzer and this monitor (0: ordinary priority; below 0 needs '
+                         'root, else it is refused and reported as 0)')
     ap.add_argument('--fuzzer', action='store_true', help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.fuzzer:
+        _renice(a.control_nice)
         return fuzzer(int(a.rate_hz), a.event_period_s, a.seed)
-    return run_soak(a.duration_s, a.rate_hz, a.warmup_s, a.event_period_s, a.seed)
+    return run_soak(a.duration_s, a.rate_hz, a.warmup_s, a.event_period_s, a.seed,
+                    a.control_nice)
 
 
 if __name__ == '__main__':

@@ -58,18 +58,27 @@ checks both.
 platform and the six actuators in ``base_frame_id``, actuators coloured by how close they are
 to a limit (:mod:`washout_ros.nodes.markers`).
 
+Length commands for ros2_control (``publish_commands``, off by default): every published
+sample's lengths also go out as ``std_msgs/Float64MultiArray`` on ``command_topic``, ``data[i]``
+the length of ``command_joints[i]`` (a permutation of ``leg_1`` ... ``leg_6``), empty layout:
+the input of ``forward_command_controller`` (``~/commands``). Off by default because a forward
+command controller moves hardware on whatever arrives: starting the graph for a demo or a
+replay must not drive a platform that happens to listen.
+
 QoS: :mod:`washout_ros.nodes.common`.
 """
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
+import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 from visualization_msgs.msg import MarkerArray
 
 from washout_ros import conversions as cv
 from washout_ros.core import config as cfg
-from washout_ros.core.errors import WashoutError
+from washout_ros.core.errors import ConfigError, WashoutError
 from washout_ros.core.platform import forward_kinematics, LEG_NAMES, PoseLimiter
 from washout_ros.core.safety import (
     DEFAULT_MAX_GAP_S,
@@ -81,15 +90,20 @@ from washout_ros.core.safety import (
 )
 from washout_ros.nodes import markers
 from washout_ros.nodes.common import (
+    COMMAND_OUT_QOS,
+    ConfigConsensus,
     declare,
     DropCounter,
     LOW_RATE_QOS,
     MARKER_QOS,
+    nice_spec,
+    node_factory,
     platform_specs,
     run,
     SENSOR_QOS,
     Spec,
     STREAM_QOS,
+    Throttle,
     validator,
 )
 
@@ -119,6 +133,16 @@ def specs():
              'of the fade-in on resumption, s', 0.05, 60.0, read_only=True),
         Spec('fault_rate_hz', 100.0, 'rate of the fault timer: timeout checks, and the fade and '
              'neutral-hold samples, Hz', 1.0, 2000.0, read_only=True),
+        Spec('publish_commands', False, 'also publish every length command as '
+             'std_msgs/Float64MultiArray on command_topic (for ros2_control); off by default so '
+             'that starting the graph never moves a real platform that happens to listen',
+             read_only=True),
+        Spec('command_topic', 'platform/length_commands', 'topic of the length commands, e.g. '
+             '/platform_position_controller/commands (a forward_command_controller)',
+             read_only=True),
+        Spec('command_joints', list(LEG_NAMES), "order of the values in a length command: the "
+             "controller's joints list, a permutation of leg_1 ... leg_6", read_only=True),
+        nice_spec(0),
     ]
 
 
@@ -139,6 +163,11 @@ class InverseKinematicsNode(Node):
         PoseLimiter(self.geometry).step([0.0] * 6, 0.01)
         markers.platform_joints_in_base(self.geometry, [0.0] * 6)
         forward_kinematics(self.geometry, self.geometry.neutral_lengths_m)    # the fault fade
+        # ... exactly as the fade calls it (array lengths, warm start), and the fade itself
+        warm = NeutralFade(self.geometry.neutral_lengths_m, 10**9,
+                           self.geometry.neutral_lengths_m)
+        forward_kinematics(self.geometry, warm.value(5 * 10**8), np.zeros(6))
+        warm.done(0)
         self._first_dt_s = 1.0 / p['rate_hz']
         self._last_stamp_ns = None
         self._latest = None           # (stamp_ns, pose, lengths) of the last sample
@@ -147,6 +176,7 @@ class InverseKinematicsNode(Node):
         self.samples = 0
         self.limited_samples = 0
         self._drops = DropCounter(self)
+        self._log = Throttle(self.get_logger(), 1.0)
         self._drops_reported = 0
         self._reset_period()
         self._monitor = FaultMonitor(int(round(p['input_timeout_s'] * 1e9)),
@@ -163,8 +193,20 @@ class InverseKinematicsNode(Node):
         self._offset_ns = 0
         self._last_out_ns = None
 
+        joints = [str(j) for j in p['command_joints']]
+        if sorted(joints) != sorted(LEG_NAMES):
+            raise ConfigError(f'command_joints must name each of {", ".join(LEG_NAMES)} once, '
+                              f'got {joints}')
+        self._command_order = [LEG_NAMES.index(j) for j in joints]
         self._writer = cv.JointStateWriter(LEG_NAMES)
         self._pub = self.create_publisher(JointState, 'platform/joint_states', STREAM_QOS)
+        self._command_pub = None
+        if p['publish_commands']:
+            self._command_writer = cv.Float64ArrayWriter(len(joints))
+            self._command_pub = self.create_publisher(Float64MultiArray, p['command_topic'],
+                                                      COMMAND_OUT_QOS)
+        self._consensus = ConfigConsensus(self, {s.name: p[s.name] for s in platform_specs()
+                                                 if s.name in p} | {'rate_hz': p['rate_hz']})
         self._diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', LOW_RATE_QOS)
         self._sub = self.create_subscription(PoseStamped, 'platform/pose', self._on_pose,
                                              SENSOR_QOS, raw=True)
@@ -220,6 +262,10 @@ class InverseKinematicsNode(Node):
         self._last_out_ns = stamp_ns
         self.samples += 1
         self._pub.publish(self._writer.pack(stamp_ns, out.lengths_m, out.rates_m_s))
+        if self._command_pub is not None:
+            lengths = out.lengths_m.tolist()
+            self._command_pub.publish(self._command_writer.pack(
+                [lengths[i] for i in self._command_order]))
         self._latest = (stamp_ns, out.pose, out.lengths_m)
         self._period_samples += 1
         report = out.report.tolist()
@@ -249,8 +295,8 @@ class InverseKinematicsNode(Node):
         self._fade_pose = NeutralFade(self._limiter.pose, self._fade_ns)
         self._fade_clock0_ns = now_ns
         self._fade_stamp0_ns = self._last_out_ns if self._last_out_ns is not None else now_ns
-        self.get_logger().error(f'fault ({reason}): fading to neutral over '
-                                f'{self._fade_ns * 1e-9:g} s', throttle_duration_sec=1.0)
+        self._log.error('fault', f'fault ({reason}): fading to neutral over '
+                        f'{self._fade_ns * 1e-9:g} s')
         self._publish_diagnostics(reset=False)
 
     def _resume(self, stamp_ns):
@@ -260,8 +306,7 @@ class InverseKinematicsNode(Node):
         # the output stays strictly increasing even when the input's time base went back
         self._offset_ns = 0 if last_out is None or stamp_ns > last_out else \
             last_out + self._period_ns - stamp_ns
-        self.get_logger().warning('valid input again: resuming from neutral',
-                                  throttle_duration_sec=1.0)
+        self._log.warning('resume', 'valid input again: resuming from neutral')
         self._publish_diagnostics(reset=False)
 
     def _on_fault_tick(self):
@@ -322,7 +367,7 @@ class InverseKinematicsNode(Node):
                   'min_rate_fraction': self._min_scale[2], 'dropped': dropped,
                   **self._drops.as_values(), 'fault_state': self.state,
                   'fault_reason': self._monitor.reason or '', 'stamp_offset_s':
-                  self._offset_ns * 1e-9,
+                  self._offset_ns * 1e-9, 'stamp_offset_ns': self._offset_ns,
                   **{f'faults_{k}': v for k, v in sorted(self.faults.items())}}
         if self._latest is not None:
             for name, c in zip(LEG_NAMES, self._closeness()):
@@ -330,7 +375,8 @@ class InverseKinematicsNode(Node):
         stamp = self.get_clock().now().nanoseconds
         self._diag_pub.publish(cv.diagnostic_array(
             stamp, [(f'{self.get_name()}: actuator limits', level,
-                     '; '.join(parts) or 'within limits', 'stewart_platform', values)]))
+                     '; '.join(parts) or 'within limits', 'stewart_platform', values),
+                    self._consensus.status()]))
         if reset:
             self._reset_period()
 
@@ -346,7 +392,7 @@ class InverseKinematicsNode(Node):
 
 
 def main(args=None):
-    return run(InverseKinematicsNode, args)
+    return run(node_factory(InverseKinematicsNode), args, specs())
 
 
 if __name__ == '__main__':

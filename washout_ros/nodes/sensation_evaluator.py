@@ -58,9 +58,12 @@ from washout_ros.core.perception import Perception
 from washout_ros.core.platform import forward_kinematics, LEG_NAMES
 from washout_ros.core.washout import STANDARD_GRAVITY
 from washout_ros.nodes.common import (
+    ConfigConsensus,
     declare,
     DropCounter,
     LOW_RATE_QOS,
+    nice_spec,
+    node_factory,
     platform_specs,
     run,
     SENSOR_QOS,
@@ -94,6 +97,11 @@ def specs():
              60.0, read_only=True),
         Spec('vehicle_buffer_s', 2.0, 'how long vehicle samples wait for their joint state, s '
              '(stamp time)', 0.01, 60.0, read_only=True),
+        # Pairing a time base's worth of waiting joint states (a bag restarted, a clock
+        # jump) runs forward kinematics on up to vehicle_buffer_s of samples at once: tens of
+        # ms of CPU, during which, on two cores, the washout filter and the inverse kinematics
+        # queued behind it (bench/soak.py). Lowering one's own priority needs no privilege.
+        nice_spec(10),
     ]
 
 
@@ -148,6 +156,9 @@ class SensationEvaluatorNode(Node):
                                                  raw=True)
         self._joint_sub = self.create_subscription(JointState, 'platform/joint_states',
                                                    self._on_joints, SENSOR_QOS, raw=True)
+        shared = [s.name for s in platform_specs()] + [
+            'cabin.platform_centre_m', 'gravity_m_s2', 'transfer.angular_acceleration_cutoff_hz']
+        self._consensus = ConfigConsensus(self, {k: p[k] for k in shared if k in p})
         self._block_timer = self.create_timer(p['block_duration_s'], self.flush)
         self._fidelity_timer = self.create_timer(p['fidelity_period_s'], self._publish_fidelity)
 
@@ -315,11 +326,12 @@ class SensationEvaluatorNode(Node):
         self._diag_pub.publish(cv.diagnostic_array(stamp, [(
             f'{self.get_name()}: inputs', level, f'{dropped} messages dropped in all',
             'sensation_evaluator', {'samples': self.samples, 'dropped': dropped,
-                                    'restarts': self.restarts, **self._drops.as_values()})]))
+                                    'restarts': self.restarts, **self._drops.as_values()}),
+            self._consensus.status()]))
 
 
 def main(args=None):
-    return run(SensationEvaluatorNode, args)
+    return run(node_factory(SensationEvaluatorNode), args, specs() + occupant_specs(['<o>']))
 
 
 if __name__ == '__main__':

@@ -36,11 +36,13 @@ from washout_ros.core.scenarios import make_scenario, scenario_names
 from washout_ros.core.vehicle import VehicleModel, VehicleParameters
 from washout_ros.nodes.common import (
     COMMAND_QOS,
+    ConfigConsensus,
     declare,
     LOW_RATE_QOS,
     run,
     Spec,
     STREAM_QOS,
+    Throttle,
     validator,
 )
 
@@ -132,12 +134,14 @@ class VehicleModelNode(Node):
         self._command_ns = None
         self._timeout_ns = int(p['cmd_vel_timeout_s'] * 1e9)
 
+        self._log = Throttle(self.get_logger(), 1.0)
         self._writer = cv.ImuWriter(p['frame_id'])
         self._pub = self.create_publisher(Imu, 'vehicle/imu', STREAM_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', LOW_RATE_QOS)
         if self._source == 'cmd_vel':
             self._cmd_sub = self.create_subscription(Twist, 'vehicle/cmd_vel', self._on_cmd,
                                                      COMMAND_QOS)
+        self._consensus = ConfigConsensus(self, {k: p[k] for k in ('gravity_m_s2', 'rate_hz')})
         self._timer = self.create_timer(self._period_ns * 1e-9, self._on_tick)
         self._diag_timer = self.create_timer(1.0, self._publish_diagnostics)
         # Everything but the command timeout is read-only (rclpy rejects those itself).
@@ -156,8 +160,7 @@ class VehicleModelNode(Node):
     def _on_cmd(self, msg):
         v, r = msg.linear.x, msg.angular.z
         if not cv.finite(v, r):
-            self.get_logger().warning('ignored a cmd_vel with NaN or Inf',
-                                      throttle_duration_sec=1.0)
+            self._log.warning('cmd_vel', 'ignored a cmd_vel with NaN or Inf')
             return
         self._command = (v, r)
         self._command_ns = self.get_clock().now().nanoseconds
@@ -184,9 +187,8 @@ class VehicleModelNode(Node):
         # with their own stamps), so the stream stays regular and complete.
         target = (now_ns - self._t0_ns + self._period_ns // 2) // self._period_ns
         if target - self._k > MAX_BURST:
-            self.get_logger().warning(
-                f'fell {target - self._k} samples behind the clock; skipping to the present',
-                throttle_duration_sec=1.0)
+            self._log.warning('behind', f'fell {target - self._k} samples behind the clock; '
+                              'skipping to the present')
             self._k = target - 1
         for k in range(self._k + 1, target + 1):
             if not self._publish(k, now_ns):
@@ -233,11 +235,12 @@ class VehicleModelNode(Node):
                                                     else 'waiting for subscribers')
         stamp = self.get_clock().now().nanoseconds
         self._diag_pub.publish(cv.diagnostic_array(
-            stamp, [(f'{self.get_name()}: vehicle motion', 'ok', message, 'vehicle', values)]))
+            stamp, [(f'{self.get_name()}: vehicle motion', 'ok', message, 'vehicle', values),
+                    self._consensus.status()]))
 
 
 def main(args=None):
-    return run(VehicleModelNode, args)
+    return run(VehicleModelNode, args, SPECS)
 
 
 if __name__ == '__main__':

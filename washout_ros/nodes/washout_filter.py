@@ -64,13 +64,17 @@ from washout_ros.core.errors import WashoutError
 from washout_ros.core.safety import DEFAULT_MAX_GAP_S
 from washout_ros.core.washout import WashoutFilter
 from washout_ros.nodes.common import (
+    ConfigConsensus,
     declare,
     DropCounter,
     LOW_RATE_QOS,
+    nice_spec,
+    node_factory,
     run,
     SENSOR_QOS,
     Spec,
     STREAM_QOS,
+    Throttle,
     validator,
     values,
     washout_specs,
@@ -96,7 +100,12 @@ def specs():
              read_only=True),
         Spec('max_gap_s', DEFAULT_MAX_GAP_S, 'a stamp jump larger than this (forward or back) '
              'resets the filters, s', 0.001, 3600.0, read_only=True),
+        nice_spec(0),
     ]
+
+
+#: Parameters other nodes hold copies of (:class:`~washout_ros.nodes.common.ConfigConsensus`).
+_SHARED = ('cabin.platform_centre_m', 'gravity_m_s2', 'transfer.angular_acceleration_cutoff_hz')
 
 
 def smoothstep(u):
@@ -204,6 +213,7 @@ class WashoutFilterNode(Node):
         self.resets = {}
         self.samples = 0
         self._drops = DropCounter(self)
+        self._log = Throttle(self.get_logger(), 1.0)
         self._drops_reported = 0
         self._resets_reported = 0
 
@@ -214,6 +224,7 @@ class WashoutFilterNode(Node):
         self._diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', LOW_RATE_QOS)
         self._sub = self.create_subscription(Imu, 'vehicle/imu', self._on_imu, SENSOR_QOS,
                                              raw=True)
+        self._consensus = ConfigConsensus(self, {k: p[k] for k in _SHARED})
         self._diag_timer = self.create_timer(p['diagnostics_period_s'],
                                              self._publish_diagnostics)
         self.add_on_set_parameters_callback(validator(self, self._specs, self._build))
@@ -293,7 +304,7 @@ class WashoutFilterNode(Node):
     def _reset(self, reason, detail):
         """Restart the filters from the next sample (module doc, *Gaps*)."""
         self.resets[reason] = self.resets.get(reason, 0) + 1
-        self.get_logger().warning(f'filters reset: {detail}', throttle_duration_sec=1.0)
+        self._log.warning('reset', f'filters reset: {detail}')
         if self._ramp is not None:
             self._set_position(self._ramp.end)
             self._ramp = None
@@ -324,13 +335,14 @@ class WashoutFilterNode(Node):
                    'parameters_crossfading': isinstance(self._source, Crossfade),
                    **{f'resets_{k}': v for k, v in sorted(self.resets.items())}}
         stamp = self.get_clock().now().nanoseconds
+        self._consensus.update({k: self.get_parameter(k).value for k in _SHARED})
         self._diag_pub.publish(cv.diagnostic_array(
             stamp, [(f'{self.get_name()}: washout', level, message, 'washout_filter',
-                     values_)]))
+                     values_), self._consensus.status()]))
 
 
 def main(args=None):
-    return run(WashoutFilterNode, args)
+    return run(node_factory(WashoutFilterNode), args, specs())
 
 
 if __name__ == '__main__':
