@@ -100,7 +100,7 @@ def test_four_processes_equal_the_offline_core(graph):
     source.start()
     n = int(round(DURATION_S * RATE_HZ)) + 1
     done = _spin_until(executor, lambda: len(joints) >= n and len(sim) >= n,
-                       DURATION_S + 25.0)
+                       DURATION_S + 60.0)   # a hang guard, generous for a loaded machine
     assert done, (f'{len(imu)} imu, {len(joints)} joint states, {len(sim)} sensations of {n}; '
                   f'alive: {downstream.alive() + source.alive()}\n{_logs(logs)}')
     assert len(imu) == n and len(joints) == n
