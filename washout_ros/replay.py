@@ -113,11 +113,12 @@ class ReplayResult:
 def load_merged_parameters(params_files=()):
     """Flattened parameters of one or more parameter files, later files overriding.
 
-    As ROS applies several ``--params-file`` options: the bundled ``config/washout.yaml`` when
-    none is given; otherwise each file's ``/**`` section (and a ``washout_filter`` section,
-    the node whose parameters the offline chain mirrors), in order.
+    As the live nodes do: the bundled ``config/washout.yaml`` first, then each given file's
+    ``/**`` section (and a ``washout_filter`` section, the node whose parameters the offline
+    chain mirrors), in order, as ROS applies several ``--params-file`` options. A file that
+    gives only some parameters thus means the same live and offline.
     """
-    files = list(params_files) or [cfg.default_config_path()]
+    files = [cfg.default_config_path()] + list(params_files)
     merged = {}
     for path in files:
         merged.update(cfg.load_parameters(path, 'washout_filter'))
