@@ -83,39 +83,18 @@ def test_replay_equals_the_live_graph(bag, tmp_path):
     node = rclpy.create_node('replay_test', context=ctx)
     executor = make_executor(ctx)
     executor.add_node(node)
-    joints, sim, veh = [], [], []
-    # the inverse kinematics fades to neutral when its input stops (after the last sample):
-    # not within this test's few seconds; the evaluator runs every sample at once
-    graph = GraphProcesses(domain, cfg.default_config_path(),
-                           {'inverse_kinematics': {'input_timeout_s': 30.0},
-                            'sensation_evaluator': {'block_duration_s': 0.002}},
-                           executables=DOWNSTREAM, log_dir=str(tmp_path))
+    messages = [msg for _, msg, _ in read_messages(bag, ['vehicle/imu'])]
+    n = len(messages)
     try:
-        graph.start()
-        pub = node.create_publisher(Imu, 'vehicle/imu', DEEP)
-        subs = [node.create_subscription(JointState, 'platform/joint_states', joints.append,
-                                         DEEP),
-                node.create_subscription(Imu, 'sensation/driver/simulator', sim.append, DEEP),
-                node.create_subscription(Imu, 'sensation/driver/vehicle', veh.append, DEEP)]
-        ready = _spin_until(executor, lambda: downstream_ready(node, 1) and all(
-            s.get_publisher_count() > 0 for s in subs) and pub.get_subscription_count() >= 2,
-            20.0)
-        assert ready, f'graph incomplete; alive: {graph.alive()}'
-        # matched here need not mean matched there yet: a first sample sent now can be lost
-        _spin_until(executor, lambda: False, 1.0)
-        messages = [msg for _, msg, _ in read_messages(bag, ['vehicle/imu'])]
-        for i, msg in enumerate(messages):
-            pub.publish(msg)
-            # lockstep: the next sample once this one has come through the whole chain (the
-            # evaluator runs blocks of 2 ms here), so that no queue overflows on a loaded
-            # machine (a best-effort reader drops what does not fit, and the evaluator would
-            # pair a joint state with an older vehicle sample)
-            _spin_until(executor, lambda: min(len(joints), len(sim), len(veh)) > i, 2.0)
-        n = len(messages)
-        done = _spin_until(executor, lambda: min(len(joints), len(sim), len(veh)) >= n, 10.0)
-        assert done, (len(joints), len(sim), len(veh), n, graph.alive())
+        # A first sample sent right after discovery can be lost on a loaded machine; then the
+        # graph starts afresh (a lost sample cannot be sent again: the filter has moved on)
+        for attempt in range(3):
+            joints, sim, veh, first = _run_downstream(node, executor, domain, tmp_path,
+                                                      messages, attempt)
+            if first:
+                break
+        assert first, 'the first sample never came through the graph, three times'
     finally:
-        graph.stop()
         executor.shutdown()
         node.destroy_node()
         rclpy.shutdown(context=ctx)
@@ -139,6 +118,55 @@ def test_replay_equals_the_live_graph(bag, tmp_path):
         names = ('fx_m_s2', 'fy_m_s2', 'fz_m_s2', 'wx_rad_s', 'wy_rad_s', 'wz_rad_s')
         csv_part = values[:, [cols[f'driver_{where}_{c}'] for c in names]]
         assert_allclose(csv_part, np.hstack([f, w]), rtol=0, atol=atol)
+
+
+def _run_downstream(node, executor, domain, tmp_path, messages, attempt):
+    """One run of the downstream graph over ``messages`` in lockstep; returns the joint states,
+    simulator and vehicle sensations, and whether the first sample came through."""
+    joints, sim, veh = [], [], []
+    log_dir = tmp_path / f'run{attempt}'
+    log_dir.mkdir(exist_ok=True)
+    # the inverse kinematics fades to neutral when its input stops (after the last sample):
+    # not within this test's few seconds; the evaluator runs every sample at once
+    graph = GraphProcesses(domain, cfg.default_config_path(),
+                           {'inverse_kinematics': {'input_timeout_s': 30.0},
+                            'sensation_evaluator': {'block_duration_s': 0.002}},
+                           executables=DOWNSTREAM, log_dir=str(log_dir))
+    pub = node.create_publisher(Imu, 'vehicle/imu', DEEP)
+    subs = [node.create_subscription(JointState, 'platform/joint_states', joints.append, DEEP),
+            node.create_subscription(Imu, 'sensation/driver/simulator', sim.append, DEEP),
+            node.create_subscription(Imu, 'sensation/driver/vehicle', veh.append, DEEP)]
+    try:
+        graph.start()
+        ready = _spin_until(executor, lambda: downstream_ready(node, 1) and all(
+            s.get_publisher_count() > 0 for s in subs) and pub.get_subscription_count() >= 2,
+            20.0)
+        assert ready, f'graph incomplete; alive: {graph.alive()}'
+        # matched here need not mean matched there yet
+        _spin_until(executor, lambda: False, 1.0)
+        for i, msg in enumerate(messages):
+            before = min(len(joints), len(sim), len(veh))
+            pub.publish(msg)
+            # lockstep: the next sample once this one has come through the whole chain (the
+            # evaluator runs blocks of 2 ms here), so that no queue overflows on a loaded
+            # machine (a best-effort reader drops what does not fit, and the evaluator would
+            # pair a joint state with an older vehicle sample). Waiting for growth, a lost
+            # sample costs one wait, not one per sample after it.
+            through = _spin_until(
+                executor, lambda: min(len(joints), len(sim), len(veh)) > before,
+                10.0 if i == 0 else 2.0)
+            if i == 0 and not through:
+                return joints, sim, veh, False
+        n = len(messages)
+        done = _spin_until(executor, lambda: min(len(joints), len(sim), len(veh)) >= n, 10.0)
+        assert done, (len(joints), len(sim), len(veh), n, graph.alive())
+        return joints, sim, veh, True
+    finally:
+        graph.stop()
+        for sub in subs:
+            node.destroy_subscription(sub)
+        node.destroy_publisher(pub)
+
 
 
 def test_outputs_metrics_and_plots(bag, tmp_path):
