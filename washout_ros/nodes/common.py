@@ -89,7 +89,8 @@ __all__ = [
     'washout_specs', 'platform_specs', 'OPTIONAL_DOUBLE_ARRAY', 'ShutdownSignals',
     'init_or_exit', 'with_default_params', 'report_undeclared', 'parameter_help',
     'print_help_if_asked', 'ConfigConsensus', 'EXIT_CONFIG', 'ros_arguments',
-    'check_params_file', 'watch_garbage_collection', 'Throttle', 'prime_logging',
+    'check_params_file', 'params_file_problem', 'rcl_reason', 'watch_garbage_collection',
+    'Throttle', 'prime_logging',
     'nice_spec', 'apply_nice', 'node_factory',
 ]
 
@@ -657,9 +658,19 @@ def check_params_file(path):
     return None
 
 
-def _rcl_reason(exc):
+def rcl_reason(exc):
+    """rcl's error text on one line, without the C source location it appends."""
     text = ' '.join(str(exc).split())
     return text.split(', at /')[0]
+
+
+def params_file_problem(argv):
+    """The reason the first unusable ``--params-file`` of ``argv`` cannot be used, or None."""
+    for path in ros_arguments(argv)[1]:
+        reason = check_params_file(path)
+        if reason is not None:
+            return reason
+    return None
 
 
 def init_or_exit(argv, prog, context=None):
@@ -668,16 +679,15 @@ def init_or_exit(argv, prog, context=None):
     A parameter file that cannot be used, or ROS arguments rcl refuses, are reported in one
     line on stderr; returns False then (the caller exits with :data:`EXIT_CONFIG`).
     """
-    for path in ros_arguments(argv)[1]:
-        reason = check_params_file(path)
-        if reason is not None:
-            print(f'{prog}: {reason}', file=sys.stderr)
-            return False
+    reason = params_file_problem(argv)
+    if reason is not None:
+        print(f'{prog}: {reason}', file=sys.stderr)
+        return False
     try:
         rclpy.init(args=argv, context=context,
                    signal_handler_options=SignalHandlerOptions.NO)
     except (RCLError, RuntimeError, ValueError) as exc:
-        print(f'{prog}: {_rcl_reason(exc)}', file=sys.stderr)
+        print(f'{prog}: {rcl_reason(exc)}', file=sys.stderr)
         return False
     return True
 

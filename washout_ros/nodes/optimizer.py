@@ -53,9 +53,9 @@ from washout_ros.core.errors import ConfigError, WashoutError
 from washout_ros.core.fitness import fitness_settings, WashoutFitness
 from washout_ros.core.optimize import METHODS, minimize
 from washout_ros.nodes.common import (
-    check_params_file,
     init_or_exit,
-    ros_arguments,
+    params_file_problem,
+    rcl_reason,
     ShutdownSignals,
 )
 from washout_ros.nodes.launcher import early_request
@@ -363,16 +363,14 @@ def main(args=None):
     global _INTERRUPTS
     argv = sys.argv if args is None else args
     # a parameter file that cannot be used: one line, before rclpy's argument parser raises
-    for path in ros_arguments(argv)[1]:
-        reason = check_params_file(path)
-        if reason is not None:
-            print(f'optimizer: error: {reason}', file=sys.stderr)
-            return EXIT_ERROR
+    reason = params_file_problem(argv)
+    if reason is not None:
+        print(f'optimizer: error: {reason}', file=sys.stderr)
+        return EXIT_ERROR
     try:
         user_args = remove_ros_args(argv)[1:]
     except RuntimeError as exc:
-        print(f'optimizer: error: {" ".join(str(exc).split()).split(", at /")[0]}',
-              file=sys.stderr)
+        print(f'optimizer: error: {rcl_reason(exc)}', file=sys.stderr)
         return EXIT_ERROR
     cli = _cli_parser().parse_args(user_args)
     # No rclpy signal handler: Ctrl-C (and SIGTERM: a launch file stopping, kill) must reach
