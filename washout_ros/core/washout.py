@@ -84,7 +84,8 @@ from washout_ros.core.transfer import cross3, derivative_system, transfer_point
 __all__ = ['WashoutParameters', 'WashoutFilter', 'WashoutOutput', 'washout_system',
            'check_signals', 'block_intervals', 'step_interval', 'tilt_update', 'rotate_zyx',
            'POSE_NAMES', 'STANDARD_GRAVITY', 'GRAVITY_MODES', 'PIVOT_MODES',
-           'translation_system', 'attitude_system', 'soft_limit']
+           'translation_system', 'attitude_system', 'soft_limit', 'centre_from_washout_point',
+           'N_OUT']
 
 STANDARD_GRAVITY = 9.80665
 POSE_NAMES = ('x', 'y', 'z', 'roll', 'pitch', 'yaw')
@@ -296,7 +297,7 @@ def washout_system(params):
 # Column layout of the kernel's output block.
 _POSE, _RATE, _ACC, _FW, _DW, _TILT = (slice(0, 6), slice(6, 12), slice(12, 15), slice(15, 18),
                                        slice(18, 21), slice(21, 23))
-_N_OUT = 23
+N_OUT = _N_OUT = 23
 
 
 @numba.njit(cache=True, inline='always')
@@ -442,23 +443,30 @@ def washout_kernel(deriv, att, trans, index, dt_s, specific_force, angular_veloc
             o[18 + i] = dw[i]
         o[21] = tilt[0]
         o[22] = tilt[1]
-        # The filter moves the washout point W, ``offset`` from the platform centre C in the
-        # platform frame; C follows rigidly: C = W - (R - I) offset, v_C = v_W - w x (R offset).
-        if offset[0] != 0.0 or offset[1] != 0.0 or offset[2] != 0.0:
-            rd0, rd1, rd2 = rotate_zyx(o[3], o[4], o[5], offset)
-            cp, sp = np.cos(o[4]), np.sin(o[4])
-            cy, sy = np.cos(o[5]), np.sin(o[5])
-            # world angular velocity from Euler rates: [Rz Ry e_x, Rz e_y, e_z] . rates
-            w0 = cy * cp * o[9] - sy * o[10]
-            w1 = sy * cp * o[9] + cy * o[10]
-            w2 = -sp * o[9] + o[11]
-            v0, v1, v2 = cross3(w0, w1, w2, rd0, rd1, rd2)
-            o[0] -= rd0 - offset[0]
-            o[1] -= rd1 - offset[1]
-            o[2] -= rd2 - offset[2]
-            o[6] -= v0
-            o[7] -= v1
-            o[8] -= v2
+        centre_from_washout_point(o, offset)
+
+
+@numba.njit(cache=True)
+def centre_from_washout_point(o, offset):
+    """Turn the pose and rate of the washout point W (``o[0:12]``, in place) into those of the
+    platform centre C, ``offset`` from C in the platform frame: C follows rigidly,
+    ``C = W - (R - I) offset``, ``v_C = v_W - w x (R offset)``. Every cueing method ends here.
+    """
+    if offset[0] != 0.0 or offset[1] != 0.0 or offset[2] != 0.0:
+        rd0, rd1, rd2 = rotate_zyx(o[3], o[4], o[5], offset)
+        cp, sp = np.cos(o[4]), np.sin(o[4])
+        cy, sy = np.cos(o[5]), np.sin(o[5])
+        # world angular velocity from Euler rates: [Rz Ry e_x, Rz e_y, e_z] . rates
+        w0 = cy * cp * o[9] - sy * o[10]
+        w1 = sy * cp * o[9] + cy * o[10]
+        w2 = -sp * o[9] + o[11]
+        v0, v1, v2 = cross3(w0, w1, w2, rd0, rd1, rd2)
+        o[0] -= rd0 - offset[0]
+        o[1] -= rd1 - offset[1]
+        o[2] -= rd2 - offset[2]
+        o[6] -= v0
+        o[7] -= v1
+        o[8] -= v2
 
 
 @dataclass(frozen=True)

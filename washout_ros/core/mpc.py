@@ -1,0 +1,642 @@
+"""Model predictive cueing (``method: mpc``): the platform motion that minimises what the occupant
+at the washout position would perceive wrongly over a horizon, inside the actuator limits.
+
+The classical washout (:mod:`~washout_ros.core.washout`) fixes its cues in advance by filter
+design and cannot see the workspace it has left. This method chooses, every control period, the
+platform accelerations over a horizon by a quadratic programme (solved with OSQP, warm-started),
+and applies the first of them until the next solve. It takes the same inputs as the classical
+filter (the vehicle's motion at the CG, transferred to the washout position by eq. 5 with the
+same derivative estimate: the classical filter runs beside it and supplies that, and the
+fallback) and produces the same output rows, so the limiter, the fault fade, the safety
+envelope, the perception and the fidelity after it are unchanged.
+
+Model (linear, about the platform at neutral)
+---------------------------------------------
+State: the pose ``q = [x, y, z, roll, pitch, yaw]`` of the washout point W and its rate (Euler
+rates), double integrators of the input ``u`` (translational and Euler-angle accelerations,
+held over each step), and the states of the vestibular model (the package's otolith and canal
+models, :mod:`~washout_ros.core.vestibular`, three axes each) driven by the error between what
+the simulator renders and the vehicle's motion at W:
+
+.. math::
+
+    e_f = u_{xyz} + g\\,[-\\theta,\\ \\varphi,\\ 0] - (f_W - [0, 0, g]), \\qquad
+    e_\\omega = \\dot q_{rpy} - \\omega
+
+(the small-angle specific force of a tilted cabin, the signs of the classical filter's tilt,
+:mod:`~washout_ros.core.washout`, *Signs*). Because the vestibular models are linear, the
+perceived error is the model applied to the error, so the cost sees what the occupant perceives.
+
+Cost, over horizon steps of length ``h_k`` (an integral, so the steps may differ):
+``sum_k h_k (|W_f y_f|^2 + |W_w y_w|^2 + |W_q q|^2 + |W_v qdot|^2 + |W_u u|^2)
++ |W_j (u_k - u_{k-1})|^2 / h_k``, with ``y`` the perceived errors. The pose and rate terms pull
+the platform home (the washout); the last two keep it smooth.
+
+Constraints at the end of every step:
+
+- actuator lengths inside ``[min + margin, max - margin]``, linearised through the
+  inverse-kinematics Jacobian about the current pose (re-linearised at every solve), the pose of
+  the platform centre ``C = W + [d]_x theta`` to first order (``d`` the offset of W from C);
+- actuator rates inside ``(1 - rate_margin)`` of the rate limit through the same Jacobian;
+- the tilt rate: roll and pitch rates stay within ``[min(0, w), max(0, w)]`` widened by the
+  classical filter's ``tilt_max_rate_rad_s`` (the rotation perception threshold, Groen & Bles
+  2004): the platform may turn as the vehicle does, but any rotation it adds to tilt the
+  occupant (tilt coordination) or takes away stays below the threshold, so it is not felt.
+
+Horizon
+-------
+``horizon_steps`` steps over ``horizon_s``: the first ``fine_steps`` of one control period
+each, the rest equal (a long horizon at a small cost, as in move-blocking MPC cueing).
+
+Prediction
+----------
+``'constant'`` (live): the vehicle's motion low-passed at ``prediction_cutoff_hz`` is held over
+the horizon (decaying with ``prediction_decay_s`` when that is set), and what lies above the
+cutoff (road noise, 1-8 Hz, which cannot be predicted) fades from its present value with the
+cutoff's time constant. ``'preview'`` (replay): the bag's own future, averaged over each step.
+
+Time
+----
+A solve runs when a sample reaches the next control instant; between solves the state
+advances exactly along the held acceleration at every input sample, so the output is
+interpolated to the input rate. Live (``realtime=True``) a solve that fails or overruns
+``budget_s`` (OSQP's time limit) takes the classical filter's accelerations for that control
+period (counted in :attr:`MpcCueing.fallbacks`): the pose and its rate stay continuous. Offline
+(replay, the optimiser) the budget is not applied, so results do not depend on the machine's
+load.
+"""
+
+from dataclasses import dataclass, field, fields, replace
+import math
+import time
+
+import numpy as np
+import osqp
+import scipy.linalg
+import scipy.sparse as sp
+
+from washout_ros.core.errors import ConfigError, InputError
+from washout_ros.core.platform import leg_lengths, length_jacobian
+from washout_ros.core.vestibular import canal_system, otolith_system
+from washout_ros.core.washout import (
+    block_intervals,
+    centre_from_washout_point,
+    check_signals,
+    N_OUT,
+    rotate_zyx,
+    WashoutFilter,
+    WashoutOutput,
+)
+
+__all__ = ['MpcParameters', 'MpcCueing', 'PREDICTIONS', 'horizon_steps_s', 'tilt_rate_excess']
+
+PREDICTIONS = ('constant', 'preview')
+_N_PLATFORM = 12
+_SOLVED = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
+#: A solve that ran out of iterations is used when its constraints hold to this (m, m/s, rad/s)
+_MAX_ITER_PRIMAL_RESIDUAL = 1e-3
+
+
+def _vec(*values):
+    return field(default_factory=lambda: np.array(values, dtype=float))
+
+
+@dataclass(frozen=True)
+class MpcParameters:
+    """Parameters of the model predictive cueing (module doc).
+
+    Attributes
+    ----------
+    control_period_s : time between solves, s
+    horizon_s : prediction horizon, s
+    horizon_steps : number of steps over the horizon
+    fine_steps : leading steps of one control period each (the rest share the remainder)
+    weight_specific_force : (3,) on the perceived specific-force error x, y, z, per m/s^2
+    weight_angular_velocity : (3,) on the perceived angular-velocity error, per rad/s
+    weight_position : (6,) home pull on the pose, per m and per rad
+    weight_velocity : (6,) on the pose rate, per m/s and rad/s
+    weight_acceleration : (6,) on the input, per m/s^2 and rad/s^2
+    weight_jerk : (6,) on the change of the input, per m/s^3 and rad/s^3
+    prediction_cutoff_hz : the constant prediction holds the motion below this frequency
+    prediction_decay_s : time constant of the held motion's decay, s (0: held)
+    budget_s : time budget of one live solve, s (OSQP's time limit)
+    length_margin_m : actuator length margin inside the stroke, m
+    rate_margin : fraction of the actuator rate limit kept in reserve
+    max_iter : OSQP iteration limit
+    """
+
+    control_period_s: float = 0.02
+    horizon_s: float = 1.5
+    horizon_steps: int = 20
+    fine_steps: int = 5
+    weight_specific_force: np.ndarray = _vec(1.0, 1.0, 1.0)
+    weight_angular_velocity: np.ndarray = _vec(3.0, 3.0, 3.0)
+    weight_position: np.ndarray = _vec(1.0, 1.0, 1.0, 1.0, 1.0, 1.0)
+    weight_velocity: np.ndarray = _vec(0.3, 0.3, 0.3, 0.3, 0.3, 0.3)
+    weight_acceleration: np.ndarray = _vec(0.05, 0.05, 0.05, 0.05, 0.05, 0.05)
+    weight_jerk: np.ndarray = _vec(0.01, 0.01, 0.01, 0.01, 0.01, 0.01)
+    prediction_cutoff_hz: float = 0.5
+    prediction_decay_s: float = 0.0
+    budget_s: float = 0.005
+    length_margin_m: float = 0.005
+    rate_margin: float = 0.1
+    max_iter: int = 400
+
+    _SIZES = {'weight_specific_force': 3, 'weight_angular_velocity': 3, 'weight_position': 6,
+              'weight_velocity': 6, 'weight_acceleration': 6, 'weight_jerk': 6}
+
+    def __post_init__(self):
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name in self._SIZES:
+                n = self._SIZES[f.name]
+                try:
+                    arr = np.array(value, dtype=float).reshape(-1)
+                except (TypeError, ValueError):
+                    raise ConfigError(f'{f.name} must be {n} numbers, got {value!r}') from None
+                if arr.size == 1:
+                    arr = np.repeat(arr, n)
+                if arr.shape != (n,) or not np.all(np.isfinite(arr)) or np.any(arr < 0.0):
+                    raise ConfigError(f'{f.name} must be {n} finite numbers >= 0, got '
+                                      f'{np.atleast_1d(value).tolist()}')
+                arr.setflags(write=False)
+                object.__setattr__(self, f.name, arr)
+                continue
+            integer = f.name in ('horizon_steps', 'fine_steps', 'max_iter')
+            try:
+                number = int(value) if integer else float(value)
+            except (TypeError, ValueError):
+                raise ConfigError(f'{f.name} must be a number, got {value!r}') from None
+            if integer and number != value:
+                raise ConfigError(f'{f.name} must be a whole number, got {value!r}')
+            if not math.isfinite(number) or number < 0 or (
+                    number == 0 and f.name not in ('prediction_decay_s', 'budget_s',
+                                                    'length_margin_m', 'rate_margin',
+                                                    'fine_steps')):
+                raise ConfigError(f'{f.name} must be a positive finite number, got {value!r}')
+            object.__setattr__(self, f.name, number)
+        if self.fine_steps > self.horizon_steps:
+            raise ConfigError(f'fine_steps ({self.fine_steps}) must not exceed horizon_steps '
+                              f'({self.horizon_steps})')
+        if self.horizon_s < self.fine_steps * self.control_period_s * (1 + 1e-9) and \
+                self.fine_steps < self.horizon_steps:
+            raise ConfigError(f'horizon_s ({self.horizon_s}) must be longer than fine_steps x '
+                              f'control_period_s ({self.fine_steps * self.control_period_s:g})')
+        if self.rate_margin >= 1.0:
+            raise ConfigError(f'rate_margin must be below 1, got {self.rate_margin}')
+
+    def replace(self, **changes):
+        """A copy with some fields changed (validated)."""
+        return replace(self, **changes)
+
+
+def horizon_steps_s(p):
+    """The step lengths of the horizon, s (module doc, *Horizon*)."""
+    fine = [p.control_period_s] * p.fine_steps
+    rest = p.horizon_steps - p.fine_steps
+    if rest == 0:
+        return np.array(fine)
+    return np.array(fine + [(p.horizon_s - p.fine_steps * p.control_period_s) / rest] * rest)
+
+
+def tilt_rate_excess(pose_rate, angular_velocity):
+    """How far the platform's roll and pitch rates leave the vehicle's, (N, 2) rad/s >= 0.
+
+    The distance of each rate from the interval between 0 and the vehicle's rate about the
+    same axis: the rotation the platform adds (to tilt the occupant) or takes away, which must
+    stay below the perception threshold. Columns (pitch, roll), the order of the tilt limits.
+    """
+    out = np.empty((pose_rate.shape[0], 2))
+    for col, axis in ((0, 4), (1, 3)):
+        rate, w = pose_rate[:, axis], angular_velocity[:, axis - 3]
+        lo, hi = np.minimum(0.0, w), np.maximum(0.0, w)
+        out[:, col] = np.maximum(0.0, np.maximum(lo - rate, rate - hi))
+    return out
+
+
+def _zoh(a, b, h):
+    """Exact zero-order-hold discretisation ``(Ad, Bd)`` over ``h`` seconds."""
+    n, m = b.shape
+    block = np.zeros((n + m, n + m))
+    block[:n, :n] = a * h
+    block[:n, n:] = b * h
+    e = scipy.linalg.expm(block)
+    return e[:n, :n], e[:n, n:]
+
+
+class _Model:
+    """The linear model of the module doc: platform double integrators and the vestibular model
+    of the error; continuous matrices and their discretisations per step length."""
+
+    def __init__(self, gravity):
+        vest = [otolith_system(), canal_system()]
+        self.av = scipy.linalg.block_diag(*[s.A for s in vest])
+        self.bv = scipy.linalg.block_diag(*[s.B for s in vest])
+        self.cv = scipy.linalg.block_diag(*[s.C for s in vest])
+        if np.any(scipy.linalg.block_diag(*[s.D for s in vest])):
+            raise ConfigError('the MPC needs strictly proper vestibular models')
+        self.nv = self.av.shape[0]
+        self.nx = _N_PLATFORM + self.nv
+        # error e (6) = ce x_platform + de u - r
+        self.ce = np.zeros((6, _N_PLATFORM))
+        self.ce[0, 4] = -gravity
+        self.ce[1, 3] = gravity
+        self.ce[3:6, 9:12] = np.eye(3)
+        self.de = np.zeros((6, 6))
+        self.de[0:3, 0:3] = np.eye(3)
+        a = np.zeros((self.nx, self.nx))
+        a[0:6, 6:12] = np.eye(6)
+        a[_N_PLATFORM:, :_N_PLATFORM] = self.bv @ self.ce
+        a[_N_PLATFORM:, _N_PLATFORM:] = self.av
+        b = np.zeros((self.nx, 6 + 6))
+        b[6:12, 0:6] = np.eye(6)
+        b[_N_PLATFORM:, 0:6] = self.bv @ self.de
+        b[_N_PLATFORM:, 6:12] = -self.bv
+        self.a, self.b = a, b
+        self._cache = {}
+
+    def discrete(self, h):
+        """``(A, B_u, B_r)`` of one step of ``h`` seconds, input and reference held."""
+        key = round(h * 1e9)
+        found = self._cache.get(key)
+        if found is None:
+            ad, bd = _zoh(self.a, self.b, h)
+            found = self._cache[key] = (ad, bd[:, :6], bd[:, 6:])
+        return found
+
+
+class MpcCueing:
+    """Streaming and batch model predictive cueing (module doc); the interface of
+    :class:`~washout_ros.core.washout.WashoutFilter`, the same output rows.
+
+    Parameters
+    ----------
+    params : WashoutParameters
+        The classical filter's: it runs beside (transfer to the washout position, fallback);
+        its ``gravity_m_s2``, ``tilt_max_rate_rad_s`` and ``pivot_mode`` apply here too.
+    mpc : MpcParameters
+    geometry : PlatformGeometry
+        For the actuator constraints.
+    washout_position, platform_centre : as for WashoutFilter.
+    realtime : bool
+        Apply ``mpc.budget_s`` (live nodes); offline runs leave it out (module doc, *Time*).
+    """
+
+    def __init__(self, params, mpc, geometry, washout_position=(0.0, 0.0, 0.0),
+                 platform_centre=None, realtime=False):
+        self.mpc = mpc
+        self.geometry = geometry
+        self.realtime = bool(realtime)
+        self._classical = WashoutFilter(params, washout_position, platform_centre)
+        self.params = self._classical.params
+        self._model = _Model(self.params.gravity_m_s2)
+        self._h = horizon_steps_s(mpc)
+        self._edges = np.concatenate([[0.0], np.cumsum(self._h)])
+        self._steps = [self._model.discrete(h) for h in self._h]
+        self._setup()
+        self.solves = 0
+        self.fallbacks = {}
+        self.solve_times_s = None   # a list to record each solve's wall time (benchmarks)
+        self.reset()
+
+    # -- the WashoutFilter interface ---------------------------------------------------------
+
+    @property
+    def washout_position(self):
+        return self._classical.washout_position
+
+    @washout_position.setter
+    def washout_position(self, value):
+        self._classical.washout_position = value
+        self._set_offset()
+
+    @property
+    def platform_centre(self):
+        return self._classical.platform_centre
+
+    @property
+    def primed(self):
+        return self._classical.primed
+
+    def _set_offset(self):
+        d = self._classical.washout_position - self._classical.platform_centre \
+            if self.params.pivot_mode == 'washout_point' else np.zeros(3)
+        self._offset = d
+        # first-order pose of the centre from the pose of W: p_C = p_W + [d]_x theta
+        m = np.eye(6)
+        m[0:3, 3:6] = np.array([[0.0, -d[2], d[1]], [d[2], 0.0, -d[0]], [-d[1], d[0], 0.0]])
+        self._to_centre = m
+
+    def reset(self):
+        """Forget the past: the next sample starts at neutral, at rest."""
+        self._classical.reset()
+        self._set_offset()
+        self._x = np.zeros(self._model.nx)
+        self._u = np.zeros(6)
+        self._next_solve_ns = None
+        self._last_stamp_ns = None
+        self._lp = None
+        self._last_error = np.zeros(6)
+        self._plan = None
+        self._plan_start_ns = None
+        self._fallback_rate = None
+
+    def set_params(self, params):
+        """New classical parameters (those the MPC shares); restarts like WashoutFilter."""
+        self.__init__(params, self.mpc, self.geometry, self.washout_position,
+                      self.platform_centre, self.realtime)
+
+    # -- the quadratic programme -------------------------------------------------------------
+
+    def _setup(self):
+        """Build the QP once; solves only update vectors and the Jacobian's values."""
+        p, mdl = self.mpc, self._model
+        n_steps, nx, nu = p.horizon_steps, mdl.nx, 6
+        self._nxs = n_x_all = n_steps * nx
+        n_z = n_x_all + n_steps * nu
+
+        def xi(k):     # first variable of state x_{k+1}
+            return k * nx
+
+        def ui(k):     # first variable of input u_k
+            return n_x_all + k * nu
+
+        # cost
+        qx = np.zeros((nx, nx))
+        qx[0:6, 0:6] = np.diag(p.weight_position ** 2)
+        qx[6:12, 6:12] = np.diag(p.weight_velocity ** 2)
+        wy = np.concatenate([p.weight_specific_force, p.weight_angular_velocity]) ** 2
+        qx[_N_PLATFORM:, _N_PLATFORM:] = mdl.cv.T @ np.diag(wy) @ mdl.cv
+        wu = p.weight_acceleration ** 2
+        wj = p.weight_jerk ** 2
+        blocks = []
+        for k, h in enumerate(self._h):
+            blocks.append(sp.coo_matrix(2.0 * h * qx))
+        px = sp.block_diag(blocks)
+        pu = np.zeros((n_steps * nu, n_steps * nu))
+        for k, h in enumerate(self._h):
+            s = slice(k * nu, (k + 1) * nu)
+            pu[s, s] += 2.0 * h * np.diag(wu) + 2.0 * np.diag(wj) / h
+            if k > 0:
+                r = slice((k - 1) * nu, k * nu)
+                pu[r, r] += 2.0 * np.diag(wj) / h
+                pu[s, r] -= 2.0 * np.diag(wj) / h
+                pu[r, s] -= 2.0 * np.diag(wj) / h
+        self._jerk0 = 2.0 * wj / self._h[0]
+        pmat = sp.block_diag([px, sp.csc_matrix(pu)]).tocsc()
+        self._P = sp.triu(pmat).tocsc()
+
+        # constraints: dynamics, lengths, rates, tilt rates
+        rows, cols, vals = [], [], []
+
+        def put(r0, c0, block, dense=False):
+            block = np.asarray(block, dtype=float)
+            rr, cc = np.nonzero(np.ones(block.shape, dtype=bool) if dense else block)
+            rows.extend(r0 + rr)
+            cols.extend(c0 + cc)
+            vals.extend(block[rr, cc])
+
+        for k in range(n_steps):
+            a, bu, _ = self._steps[k]
+            r0 = k * nx
+            put(r0, xi(k), np.eye(nx))
+            if k > 0:
+                put(r0, xi(k - 1), -a)
+            put(r0, ui(k), -bu)
+        n_dyn = n_steps * nx
+        first_jacobian = len(vals)
+        row = n_dyn
+        for k in range(n_steps):          # lengths: J M q_{k+1}
+            put(row, xi(k), np.ones((6, 6)), dense=True)
+            row += 6
+        for k in range(n_steps):          # rates: J M qdot_{k+1}
+            put(row, xi(k) + 6, np.ones((6, 6)), dense=True)
+            row += 6
+        n_jacobian = len(vals) - first_jacobian
+        for k in range(n_steps):          # tilt rates: roll and pitch rate of x_{k+1}
+            put(row, xi(k) + 9, np.eye(2))
+            row += 2
+        m = row
+        # every (row, column) is put once; numbering the entries tells where each lands in
+        # the CSC data, so the Jacobian's values can be updated in place
+        order = sp.csc_matrix((np.arange(1.0, len(vals) + 1), (rows, cols)), shape=(m, n_z))
+        order.sort_indices()
+        entry = order.data.astype(np.int64) - 1
+        a_mat = sp.csc_matrix((np.array(vals)[entry], order.indices, order.indptr),
+                              shape=(m, n_z))
+        jacobian = np.nonzero((entry >= first_jacobian)
+                              & (entry < first_jacobian + n_jacobian))[0]
+        self._jac_pos = jacobian[np.argsort(entry[jacobian])]
+        self._A = a_mat
+        self._n_dyn = n_dyn
+        self._m = m
+        self._nz = n_z
+        self._ui0 = ui(0)
+        self._lower = np.zeros(m)
+        self._upper = np.zeros(m)
+        self._q = np.zeros(n_z)
+        self._solver = osqp.OSQP()
+        self._solver.setup(self._P, self._q, self._A, self._lower, self._upper, verbose=False,
+                           warm_starting=True, polishing=False, eps_abs=1e-3, eps_rel=1e-3,
+                           max_iter=p.max_iter, adaptive_rho=True, check_termination=10,
+                           **({'time_limit': p.budget_s} if self.realtime and p.budget_s > 0
+                              else {}))
+
+    def _bounds(self, x0, ref):
+        """Fill the bounds for the present state ``x0`` and reference ``ref`` (N, 6)."""
+        p, mdl = self.mpc, self._model
+        nx = mdl.nx
+        lo, up = self._lower, self._upper
+        for k in range(p.horizon_steps):
+            a, _, br = self._steps[k]
+            rhs = br @ ref[k]
+            if k == 0:
+                rhs = rhs + a @ x0
+            lo[k * nx:(k + 1) * nx] = rhs
+            up[k * nx:(k + 1) * nx] = rhs
+        q_w = x0[0:6]
+        q_c = q_w.copy()
+        q_c[0:3] -= np.array(rotate_zyx(q_w[3], q_w[4], q_w[5], self._offset)) - self._offset
+        jac = length_jacobian(self.geometry, q_c) @ self._to_centre
+        lengths = leg_lengths(self.geometry, q_c)
+        g = self.geometry
+        base = jac @ q_w - lengths
+        n_l = 6 * p.horizon_steps
+        r0 = self._n_dyn
+        lo[r0:r0 + n_l] = np.tile(g.min_length_m + p.length_margin_m + base, p.horizon_steps)
+        up[r0:r0 + n_l] = np.tile(g.max_length_m - p.length_margin_m + base, p.horizon_steps)
+        rate = g.max_rate_m_s * (1.0 - p.rate_margin)
+        lo[r0 + n_l:r0 + 2 * n_l] = -rate
+        up[r0 + n_l:r0 + 2 * n_l] = rate
+        r1 = r0 + 2 * n_l
+        th = self.params.tilt_max_rate_rad_s     # (pitch, roll)
+        w = ref[:, 3:5]                          # vehicle roll, pitch rates over the horizon
+        th_rp = np.array([th[1], th[0]])
+        lo[r1:] = (np.minimum(0.0, w) - th_rp).reshape(-1)
+        up[r1:] = (np.maximum(0.0, w) + th_rp).reshape(-1)
+        return np.tile(jac.reshape(-1), 2 * p.horizon_steps)
+
+    def _solve(self, x0, ref):
+        """Solve for the present state; True with the new plan in ``_plan``, False (counted in
+        :attr:`fallbacks`) when the solve failed or overran its budget."""
+        values = self._bounds(x0, ref)
+        self._q[self._ui0:self._ui0 + 6] = -self._jerk0 * self._u
+        data = self._A.data
+        data[self._jac_pos] = values
+        started = time.perf_counter()
+        self._solver.update(q=self._q, l=self._lower, u=self._upper, Ax=data[self._jac_pos],
+                            Ax_idx=self._jac_pos)
+        result = self._solver.solve(raise_error=False)
+        elapsed = time.perf_counter() - started
+        self.solves += 1
+        if self.solve_times_s is not None:
+            self.solve_times_s.append(elapsed)
+        status = result.info.status_val
+        u = result.x[self._ui0:]
+        usable = status in _SOLVED or (
+            status == osqp.SolverStatus.OSQP_MAX_ITER_REACHED and
+            result.info.prim_res < _MAX_ITER_PRIMAL_RESIDUAL)
+        if not usable or not np.all(np.isfinite(u)):
+            reason = 'over_budget' if status == osqp.SolverStatus.OSQP_TIME_LIMIT_REACHED \
+                else 'solver_failed'
+            self.fallbacks[reason] = self.fallbacks.get(reason, 0) + 1
+            return False
+        self._plan = u.reshape(-1, 6).copy()
+        return True
+
+    # -- prediction --------------------------------------------------------------------------
+
+    def _reference(self, r_now):
+        """Constant prediction over the horizon (module doc, *Prediction*), (N, 6)."""
+        lp = self._lp
+        edges = self._edges
+        h = self._h
+        wc = 2.0 * math.pi * self.mpc.prediction_cutoff_hz
+        # mean of exp(-wc t) over each step
+        fade = (np.exp(-wc * edges[:-1]) - np.exp(-wc * edges[1:])) / (wc * h)
+        tau = self.mpc.prediction_decay_s
+        hold = (np.exp(-edges[:-1] / tau) - np.exp(-edges[1:] / tau)) * tau / h if tau > 0 \
+            else np.ones_like(h)
+        return hold[:, None] * lp[None, :] + fade[:, None] * (r_now - lp)[None, :]
+
+    def _update_lowpass(self, r_now, dt_s):
+        if self._lp is None:
+            self._lp = r_now.copy()
+        else:
+            a = math.exp(-2.0 * math.pi * self.mpc.prediction_cutoff_hz * dt_s)
+            self._lp = a * self._lp + (1.0 - a) * r_now
+
+    # -- stepping ----------------------------------------------------------------------------
+
+    def _advance(self, dt_s):
+        """The state from the last sample to this one along the held input."""
+        x, u = self._x, self._u
+        x[0:6] += x[6:12] * dt_s + 0.5 * u * dt_s * dt_s
+        x[6:12] += u * dt_s
+        ad, bd = self._vestibular_step(dt_s)
+        x[_N_PLATFORM:] = ad @ x[_N_PLATFORM:] + bd @ self._last_error
+
+    def _vestibular_step(self, dt_s):
+        key = round(dt_s * 1e9)
+        cache = self.__dict__.setdefault('_vcache', {})
+        found = cache.get(key)
+        if found is None:
+            found = cache[key] = _zoh(self._model.av, self._model.bv, dt_s)
+        return found
+
+    def _sample(self, stamp_ns, dt_s, f, w, row_out, preview):
+        """One input sample: classical beside, maybe a solve, the output row."""
+        classical = self._classical.step(stamp_ns, f, w)
+        fw, dw = classical[15:18], classical[18:21]
+        r_now = np.concatenate([fw - (0.0, 0.0, self.params.gravity_m_s2), w])
+        first = self._last_stamp_ns is None
+        if not first:
+            self._advance(dt_s)
+        self._update_lowpass(r_now, 0.0 if first else dt_s)
+        if self._next_solve_ns is None or stamp_ns >= self._next_solve_ns:
+            ref = preview(stamp_ns) if preview is not None else self._reference(r_now)
+            if self._solve(self._x, ref):
+                self._plan_start_ns = stamp_ns
+                self._u = self._plan[0].copy()
+            else:
+                self._u = self._fallback_input(stamp_ns, classical, dt_s)
+            period = round(self.mpc.control_period_s * 1e9)
+            self._next_solve_ns = (stamp_ns if self._next_solve_ns is None else
+                                   self._next_solve_ns) + period
+            if self._next_solve_ns <= stamp_ns:     # a gap: the schedule restarts here
+                self._next_solve_ns = stamp_ns + period
+        self._fallback_rate = classical[9:12].copy()
+        x = self._x
+        self._last_error = self._model.ce @ x[:_N_PLATFORM] + self._model.de @ self._u - r_now
+        row_out[0:12] = x[0:12]
+        centre_from_washout_point(row_out, self._offset)
+        row_out[12:15] = self._u[0:3]
+        row_out[15:18] = fw
+        row_out[18:21] = dw
+        row_out[21] = x[3]
+        row_out[22] = x[4]
+        self._last_stamp_ns = stamp_ns
+
+    def _fallback_input(self, stamp_ns, classical, dt_s):
+        """The input when a solve failed (module doc, *Time*): the last plan where it still
+        reaches, else the classical filter's accelerations."""
+        if self._plan is not None:
+            k = int(np.searchsorted(self._edges, (stamp_ns - self._plan_start_ns) * 1e-9,
+                                    side='right')) - 1
+            if k < len(self._plan):
+                return self._plan[k].copy()
+        u = np.zeros(6)
+        u[0:3] = classical[12:15]
+        if self._fallback_rate is not None and dt_s > 0:
+            u[3:6] = (classical[9:12] - self._fallback_rate) / dt_s
+        return u
+
+    def step(self, stamp_ns, specific_force, angular_velocity):
+        """One sample (the live node's path); the output row of WashoutFilter.step."""
+        stamp_ns = int(stamp_ns)
+        last = self._last_stamp_ns
+        dt_s = 0.0 if last is None else (stamp_ns - last) * 1e-9
+        out = np.empty(N_OUT)
+        try:
+            self._sample(stamp_ns, dt_s, np.asarray(specific_force, dtype=float),
+                         np.asarray(angular_velocity, dtype=float), out, None)
+        except InputError:
+            raise
+        return out
+
+    def run(self, t, specific_force, angular_velocity, preview=False):
+        """A block of samples, continuing from the current state; ``preview``: the MPC sees
+        the block's future (replay). Returns WashoutOutput."""
+        stamps, f, w = check_signals(t, specific_force, angular_velocity)
+        out = np.empty((stamps.size, N_OUT))
+        if stamps.size == 0:
+            return WashoutOutput.from_block(out)
+        dt_ns = block_intervals(stamps, self._last_stamp_ns)
+        look = self._preview_function(stamps, f, w) if preview else None
+        for k in range(stamps.size):
+            dt_s = 0.0 if (k == 0 and self._last_stamp_ns is None) else dt_ns[k] * 1e-9
+            self._sample(int(stamps[k]), dt_s, f[k], w[k], out[k], look)
+        return WashoutOutput.from_block(out)
+
+    def _preview_function(self, stamps, f, w):
+        """``stamp -> (N, 6)`` the block's own reference averaged over each horizon step."""
+        probe = WashoutFilter(self.params, self.washout_position, self.platform_centre)
+        fw = probe.run(stamps, f, w).specific_force_at_washout
+        ref = np.concatenate([fw - (0.0, 0.0, self.params.gravity_m_s2), w], axis=1)
+        t = (stamps - stamps[0]) * 1e-9
+        # each sample holds until the next; integral of the reference up to each stamp
+        span = np.diff(t, append=t[-1] + (t[-1] - t[-2] if t.size > 1 else 0.01))
+        integral = np.concatenate([np.zeros((1, 6)), np.cumsum(ref * span[:, None], axis=0)])
+        ends = np.concatenate([t, [t[-1] + span[-1]]])
+        edges = self._edges
+
+        def look(stamp_ns):
+            t0 = (stamp_ns - stamps[0]) * 1e-9
+            at = t0 + edges
+            inside = np.minimum(at, ends[-1])
+            cum = np.stack([np.interp(inside, ends, integral[:, i]) for i in range(6)], axis=1)
+            # past the end of the bag the last sample is held
+            cum += np.maximum(0.0, at - ends[-1])[:, None] * ref[-1][None, :]
+            return np.diff(cum, axis=0) / self._h[:, None]
+
+        return look
