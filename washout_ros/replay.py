@@ -1,9 +1,12 @@
 """``washout_replay``: bag replay evaluation, offline, through the same core as the live graph.
 
-``washout_replay BAG [--params-file F ...] [--washout-position X Y Z] --out DIR [--plots]
-[--topic vehicle/imu]`` reads the ``sensor_msgs/Imu`` topic of a rosbag2 bag in bulk
+``washout_replay BAG [--params-file F ...] [--washout-position X Y Z] [--method M [--preview]]
+--out DIR [--plots] [--topic vehicle/imu]`` reads the ``sensor_msgs/Imu`` topic of a rosbag2 bag in bulk
 (:func:`washout_ros.bag.read_imu`) and runs :func:`washout_ros.core.chain.simulate` over it:
-the transfer to the washout position, the classical washout, the actuator limits, each
+the transfer to the washout position, the cueing method (the parameter files' ``method``, or
+``--method``: ``classical``, or ``mpc``, the model predictive cueing of
+:mod:`washout_ros.core.mpc`, which with ``--preview`` sees the bag's own future instead of
+holding the present motion), the actuator limits, each
 occupant's perception in the vehicle and in the simulator, and the fidelity figures. The live
 nodes run the same core objects one sample at a time, so the actuator lengths here equal the
 ``platform/joint_states`` of the live graph fed the same messages (``test/test_replay.py``).
@@ -64,6 +67,7 @@ import numpy as np
 from washout_ros.bag import BagError, read_imu
 from washout_ros.core import config as cfg
 from washout_ros.core.chain import config_from_parameters, simulate
+from washout_ros.core.config import METHODS
 from washout_ros.core.errors import WashoutError
 from washout_ros.core.fidelity import still_perception, warnings_for
 from washout_ros.core.platform import LEG_NAMES
@@ -90,9 +94,14 @@ class ReplayResult:
     config : washout_ros.core.chain.SimulatorConfig
     bag : str
     topic : str
+    method : str, the cueing method that ran
+    preview : bool, the MPC saw the bag's future
     """
 
-    def __init__(self, stamp_ns, simulation, config, bag, topic, max_gap_s=DEFAULT_MAX_GAP_S):
+    def __init__(self, stamp_ns, simulation, config, bag, topic, max_gap_s=DEFAULT_MAX_GAP_S,
+                 method='classical', preview=False):
+        self.method = method
+        self.preview = preview
         self.stamp_ns = stamp_ns
         self.simulation = simulation
         self.config = config
@@ -130,7 +139,8 @@ def load_merged_config(params_files=()):
     return config_from_parameters(load_merged_parameters(params_files))
 
 
-def replay(bag, config, washout_position=None, topic=DEFAULT_TOPIC, max_gap_s=DEFAULT_MAX_GAP_S):
+def replay(bag, config, washout_position=None, topic=DEFAULT_TOPIC, max_gap_s=DEFAULT_MAX_GAP_S,
+           method=None, preview=False):
     """Run the whole chain over the Imu topic of a bag.
 
     Parameters
@@ -144,6 +154,10 @@ def replay(bag, config, washout_position=None, topic=DEFAULT_TOPIC, max_gap_s=DE
         ``sensor_msgs/Imu`` topic of the vehicle motion at the CG.
     max_gap_s : float
         Intervals longer than this are reported as gaps (module docstring), s.
+    method : str, optional
+        Cueing method (default: ``config.method``).
+    preview : bool
+        The MPC sees the bag's future.
 
     Returns
     -------
@@ -161,8 +175,9 @@ def replay(bag, config, washout_position=None, topic=DEFAULT_TOPIC, max_gap_s=DE
         raise BagError(f'{bag}: topic {topic} has {len(series.stamp_ns)} message(s); the replay '
                        'needs at least 2')
     sim = simulate(config, series.stamp_ns, series.specific_force, series.angular_velocity,
-                   washout_position)
-    return ReplayResult(series.stamp_ns, sim, config, bag, topic, max_gap_s)
+                   washout_position, method, preview)
+    return ReplayResult(series.stamp_ns, sim, config, bag, topic, max_gap_s,
+                        method or config.method, bool(preview))
 
 
 def timeseries_columns(occupant_names):
@@ -198,6 +213,9 @@ def metrics(result):
         'samples': n,
         'duration_s': float(sim.t[-1]),
         'washout_position_m': [float(v) for v in sim.washout_position_m],
+        'method': result.method,
+        'prediction': ('preview' if result.preview else 'constant') if result.method == 'mpc'
+        else None,
         'fidelity': {name: fid.as_dict() for name, fid in sim.fidelity.items()},
         'actuator_usage': {
             'mean_m': float(np.mean(sim.actuator_usage_m)),
@@ -460,6 +478,11 @@ def _parser():
     parser.add_argument('--washout-position', nargs=3, type=float, metavar=('X', 'Y', 'Z'),
                         help='washout position, m from the CG, vehicle frame (default: the '
                              "parameter file's washout_position)")
+    parser.add_argument('--method', choices=METHODS,
+                        help="cueing method (default: the parameter file's method, classical)")
+    parser.add_argument('--preview', action='store_true',
+                        help="with --method mpc: the MPC sees the bag's future instead of "
+                             'holding the present motion over its horizon')
     parser.add_argument('--out', required=True, metavar='DIR', help='output folder')
     parser.add_argument('--plots', action='store_true', help='also write PNG figures')
     parser.add_argument('--topic', default=DEFAULT_TOPIC,
@@ -469,12 +492,17 @@ def _parser():
 
 def main(argv=None):
     """Console script; returns the exit code (0, 1 for an error, 2 for bad options)."""
-    args = _parser().parse_args(argv)
+    parser = _parser()
+    args = parser.parse_args(argv)
     try:
         params = load_merged_parameters(args.params_file)
         max_gap_s = float(params.get('max_gap_s', DEFAULT_MAX_GAP_S))
-        result = replay(args.bag, config_from_parameters(params), args.washout_position,
-                        args.topic, max_gap_s)
+        config = config_from_parameters(params)
+        method = args.method or config.method
+        if args.preview and method != 'mpc':
+            parser.error('--preview needs --method mpc (or method: mpc in the parameter file)')
+        result = replay(args.bag, config, args.washout_position, args.topic, max_gap_s, method,
+                        args.preview)
         doc = write_outputs(result, args.out)
         if args.plots:
             write_plots(result, args.out)
@@ -502,7 +530,8 @@ def main(argv=None):
                          f'{1e3 * f["delay_specific_force_s"]:+.0f} ms, false cues '
                          f'{100 * f["false_cue_share_specific_force"]:.1f} %'
                          for n, f in doc['fidelity'].items())
-    print(f'washout_replay: {doc["samples"]} samples, {doc["duration_s"]:.2f} s; r_w = '
+    how = method + (' with preview' if args.preview else '')
+    print(f'washout_replay: {how}; {doc["samples"]} samples, {doc["duration_s"]:.2f} s; r_w = '
           f'{doc["washout_position_m"]} m; usage {doc["actuator_usage"]["mean_m"]:.4f} m; '
           f'limited {100 * doc["limit_cuts"]["limited_share"]:.1f} %; {fidelity}; '
           f'wrote {args.out}')

@@ -15,12 +15,13 @@ import numpy as np
 from washout_ros.core import config as cfg
 from washout_ros.core.errors import ConfigError
 from washout_ros.core.fidelity import actuator_usage, describe, warnings_for
+from washout_ros.core.mpc import MpcCueing, MpcParameters
 from washout_ros.core.perception import Perception
 from washout_ros.core.platform import PlatformGeometry, PoseLimiter
 from washout_ros.core.washout import check_signals, WashoutFilter, WashoutParameters
 
 __all__ = ['SimulatorConfig', 'load_config', 'config_from_parameters', 'simulate',
-           'SimulationResult', 'TASKS']
+           'SimulationResult', 'TASKS', 'make_cueing']
 
 #: Training tasks and the role of their default master crew member (paper section 4.1).
 TASKS = {'drive': 'driver', 'command': 'commander', 'fire': 'gunner'}
@@ -39,6 +40,8 @@ class SimulatorConfig:
         position), metres from the CG
     washout_position_m : (3,) the configured washout position
     tasks : dict task -> occupant name (the master crew member)
+    method : cueing method, ``'classical'`` or ``'mpc'`` (:data:`~washout_ros.core.config.METHODS`)
+    mpc : MpcParameters, used when ``method`` is ``'mpc'``
     """
 
     washout: WashoutParameters = field(default_factory=WashoutParameters)
@@ -47,6 +50,8 @@ class SimulatorConfig:
     platform_centre_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
     washout_position_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
     tasks: dict = field(default_factory=dict)
+    method: str = 'classical'
+    mpc: MpcParameters = field(default_factory=MpcParameters)
 
     @property
     def common_washout_position_m(self):
@@ -92,7 +97,8 @@ def config_from_parameters(params):
                         platform_centre_m=cfg.platform_centre(params),
                         washout_position_m=cfg.washout_position(
                             params, default=cfg.platform_centre(params)),
-                        tasks=tasks)
+                        tasks=tasks, method=cfg.cueing_method(params),
+                        mpc=cfg.mpc_parameters(params))
     for task in tasks:
         c.master(task)
     return c
@@ -159,7 +165,23 @@ class SimulationResult:
         return lines + [f'warning: {w}' for w in warnings_for(self.fidelity, self.limited_share)]
 
 
-def simulate(config, t, specific_force, angular_velocity, washout_position=None):
+def make_cueing(config, washout_position=None, method=None, realtime=False):
+    """The cueing method of ``config`` (or ``method``) at ``washout_position``: a
+    :class:`~washout_ros.core.washout.WashoutFilter` or an
+    :class:`~washout_ros.core.mpc.MpcCueing`, one interface (``step``, ``run``, ``reset``,
+    ``washout_position``). ``realtime``: the MPC keeps its solve budget (live nodes)."""
+    method = method or config.method
+    if method not in cfg.METHODS:
+        raise ConfigError(f'method must be one of {", ".join(cfg.METHODS)}, got {method!r}')
+    r = config.washout_position_m if washout_position is None else washout_position
+    if method == 'mpc':
+        return MpcCueing(config.washout, config.mpc, config.platform, r,
+                         config.platform_centre_m, realtime=realtime)
+    return WashoutFilter(config.washout, r, config.platform_centre_m)
+
+
+def simulate(config, t, specific_force, angular_velocity, washout_position=None, method=None,
+             preview=False):
     """Run the whole chain over arrays.
 
     Parameters
@@ -171,15 +193,20 @@ def simulate(config, t, specific_force, angular_velocity, washout_position=None)
         Vehicle motion at the CG, body frame, m/s^2 (+g on z at rest) and rad/s.
     washout_position : array_like, shape (3,), optional
         Metres from the CG, vehicle frame; default ``config.washout_position_m``.
+    method : str, optional
+        Cueing method, default ``config.method``.
+    preview : bool
+        The MPC sees the signals' future (the replay's ``--preview``); ignored by the
+        classical filter.
 
     Returns
     -------
     SimulationResult
     """
     stamps, f, w = check_signals(t, specific_force, angular_velocity, min_samples=2)
-    r = config.washout_position_m if washout_position is None else washout_position
-    filt = WashoutFilter(config.washout, r, config.platform_centre_m)
-    wo = filt.run(stamps, f, w)
+    filt = make_cueing(config, washout_position, method)
+    wo = filt.run(stamps, f, w, preview=True) if preview and isinstance(filt, MpcCueing) else \
+        filt.run(stamps, f, w)
     dt_s = np.diff(stamps, prepend=2 * stamps[0] - stamps[1]) * 1e-9
     limited = PoseLimiter(config.platform).run(wo.pose, dt_s)
     perception = Perception(config.occupants, config.platform_centre_m,

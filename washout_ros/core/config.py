@@ -13,11 +13,13 @@ import numpy as np
 import yaml
 
 from washout_ros.core.errors import ConfigError
+from washout_ros.core.mpc import MpcParameters
 from washout_ros.core.washout import WashoutParameters
 
 __all__ = ['load_parameters', 'flatten', 'washout_parameters', 'WASHOUT_PARAMETER_NAMES',
            'washout_position', 'default_config_path', 'platform_geometry', 'occupants',
-           'platform_centre', 'PLATFORM_PARAMETER_NAMES']
+           'platform_centre', 'PLATFORM_PARAMETER_NAMES', 'MPC_PARAMETER_NAMES', 'METHODS',
+           'mpc_parameters', 'cueing_method']
 
 # ROS parameter name -> WashoutParameters field
 WASHOUT_PARAMETER_NAMES = {
@@ -41,6 +43,53 @@ WASHOUT_PARAMETER_NAMES = {
     'gravity_mode': 'gravity_mode',
     'pivot_mode': 'pivot_mode',
 }
+
+
+#: Cueing methods of ``washout_filter`` (parameter ``method``); the first is the default.
+METHODS = ('classical', 'mpc')
+
+# ROS parameter name -> MpcParameters field
+MPC_PARAMETER_NAMES = {
+    'mpc.control_period_s': 'control_period_s',
+    'mpc.horizon_s': 'horizon_s',
+    'mpc.horizon_steps': 'horizon_steps',
+    'mpc.fine_steps': 'fine_steps',
+    'mpc.weight.specific_force': 'weight_specific_force',
+    'mpc.weight.angular_velocity': 'weight_angular_velocity',
+    'mpc.weight.position': 'weight_position',
+    'mpc.weight.velocity': 'weight_velocity',
+    'mpc.weight.acceleration': 'weight_acceleration',
+    'mpc.weight.jerk': 'weight_jerk',
+    'mpc.prediction_cutoff_hz': 'prediction_cutoff_hz',
+    'mpc.prediction_decay_s': 'prediction_decay_s',
+    'mpc.budget_s': 'budget_s',
+    'mpc.length_margin_m': 'length_margin_m',
+    'mpc.rate_margin': 'rate_margin',
+    'mpc.max_iter': 'max_iter',
+}
+
+
+def mpc_parameters(params, base=None):
+    """:class:`~washout_ros.core.mpc.MpcParameters` from flattened parameters (missing names
+    keep ``base``)."""
+    base = base if base is not None else MpcParameters()
+    changes = {field: params[name] for name, field in MPC_PARAMETER_NAMES.items()
+               if name in params}
+    try:
+        return base.replace(**changes)
+    except ConfigError as exc:
+        msg = str(exc)
+        for name, field in MPC_PARAMETER_NAMES.items():
+            msg = msg.replace(field, name)
+        raise ConfigError(msg) from None
+
+
+def cueing_method(params, default='classical'):
+    """The ``method`` parameter: one of :data:`METHODS`."""
+    method = params.get('method', default)
+    if method not in METHODS:
+        raise ConfigError(f'method must be one of {", ".join(METHODS)}, got {method!r}')
+    return method
 
 
 def default_config_path(name='washout.yaml'):

@@ -60,10 +60,15 @@ Time
 A solve runs when a sample reaches the next control instant; between solves the state
 advances exactly along the held acceleration at every input sample, so the output is
 interpolated to the input rate. Live (``realtime=True``) a solve that fails or overruns
-``budget_s`` (OSQP's time limit) takes the classical filter's accelerations for that control
-period (counted in :attr:`MpcCueing.fallbacks`): the pose and its rate stay continuous. Offline
-(replay, the optimiser) the budget is not applied, so results do not depend on the machine's
-load.
+``budget_s`` (OSQP's time limit) falls back for that control period (counted in
+:attr:`MpcCueing.fallbacks`): the platform follows the last plan, which was feasible when it
+was made and stays so (the state evolves exactly as the plan assumed), or, with no plan left,
+brakes to rest. The pose and its rate stay continuous. Across a stamp gap longer than a
+control period (no output in between; the live ``washout_filter`` resets after
+``max_gap_s`` anyway) the platform completes the control period it was in and rests there. (Not the classical filter's
+accelerations: applied to a state the classical filter did not produce they drift, and they
+know nothing of the constraints.) Offline (replay, the optimiser) the
+budget is not applied, so results do not depend on the machine's load.
 """
 
 from dataclasses import dataclass, field, fields, replace
@@ -88,13 +93,16 @@ from washout_ros.core.washout import (
     WashoutOutput,
 )
 
-__all__ = ['MpcParameters', 'MpcCueing', 'PREDICTIONS', 'horizon_steps_s', 'tilt_rate_excess']
+__all__ = ['MpcParameters', 'MpcCueing', 'PREDICTIONS', 'horizon_steps_s', 'tilt_rate_excess',
+           'REFERENCE_LIMITS']
 
 PREDICTIONS = ('constant', 'preview')
 _N_PLATFORM = 12
 _SOLVED = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
 #: A solve that ran out of iterations is used when its constraints hold to this (m, m/s, rad/s)
 _MAX_ITER_PRIMAL_RESIDUAL = 1e-3
+#: OSQP meets constraints to its tolerance (1e-3): the tilt-rate bounds keep this in reserve
+_TILT_RATE_RESERVE_RAD_S = 2e-3
 
 
 def _vec(*values):
@@ -212,6 +220,16 @@ def tilt_rate_excess(pose_rate, angular_velocity):
         lo, hi = np.minimum(0.0, w), np.maximum(0.0, w)
         out[:, col] = np.maximum(0.0, np.maximum(lo - rate, rate - hi))
     return out
+
+
+#: The reference is clipped to what a vehicle plausibly does (specific force less gravity,
+#: m/s^2, then angular velocity, rad/s): beyond, no platform renders anything more, and a
+#: wild sample (a sensor glitch of 1e4) would otherwise scale the QP out of its tolerances.
+REFERENCE_LIMITS = np.array([30.0, 30.0, 30.0, 5.0, 5.0, 5.0])
+
+
+def _clip_reference(r):
+    return np.clip(r, -REFERENCE_LIMITS, REFERENCE_LIMITS)
 
 
 def _zoh(a, b, h):
@@ -339,7 +357,6 @@ class MpcCueing:
         self._last_error = np.zeros(6)
         self._plan = None
         self._plan_start_ns = None
-        self._fallback_rate = None
 
     def set_params(self, params):
         """New classical parameters (those the MPC shares); restarts like WashoutFilter."""
@@ -471,7 +488,7 @@ class MpcCueing:
         r1 = r0 + 2 * n_l
         th = self.params.tilt_max_rate_rad_s     # (pitch, roll)
         w = ref[:, 3:5]                          # vehicle roll, pitch rates over the horizon
-        th_rp = np.array([th[1], th[0]])
+        th_rp = np.maximum(0.0, np.array([th[1], th[0]]) - _TILT_RATE_RESERVE_RAD_S)
         lo[r1:] = (np.minimum(0.0, w) - th_rp).reshape(-1)
         up[r1:] = (np.maximum(0.0, w) + th_rp).reshape(-1)
         return np.tile(jac.reshape(-1), 2 * p.horizon_steps)
@@ -501,8 +518,26 @@ class MpcCueing:
                 else 'solver_failed'
             self.fallbacks[reason] = self.fallbacks.get(reason, 0) + 1
             return False
-        self._plan = u.reshape(-1, 6).copy()
+        plan = u.reshape(-1, 6)
+        if not self._exactly_inside(x0, plan[0]):
+            self.fallbacks['outside_limits'] = self.fallbacks.get('outside_limits', 0) + 1
+            return False
+        self._plan = plan.copy()
         return True
+
+    def _exactly_inside(self, x0, u):
+        """Whether the first step of a plan ends inside the actuator limits by the exact
+        inverse kinematics (the QP saw them linearised)."""
+        h = self._h[0]
+        q = x0[0:6] + x0[6:12] * h + 0.5 * u * h * h
+        if not np.all(np.isfinite(q)) or np.any(np.abs(q[3:6]) > 1.4):
+            return False
+        row = np.zeros(12)
+        row[0:6] = q
+        centre_from_washout_point(row, self._offset)
+        lengths = leg_lengths(self.geometry, row[0:6])
+        return bool(np.all(lengths >= self.geometry.min_length_m) and
+                    np.all(lengths <= self.geometry.max_length_m))
 
     # -- prediction --------------------------------------------------------------------------
 
@@ -529,12 +564,26 @@ class MpcCueing:
     # -- stepping ----------------------------------------------------------------------------
 
     def _advance(self, dt_s):
-        """The state from the last sample to this one along the held input."""
-        x, u = self._x, self._u
-        x[0:6] += x[6:12] * dt_s + 0.5 * u * dt_s * dt_s
-        x[6:12] += u * dt_s
+        """The state from the last sample to this one along the held input. Across a gap
+        longer than a control period the platform ends the control period it was in (a step
+        the exact kinematics checked) and rests there (module doc, *Time*)."""
+        x = self._x
+        if dt_s <= self.mpc.control_period_s * 1.5:
+            self._integrate(self._u, dt_s)
+        else:
+            remaining = max(0.0, (self._next_solve_ns - self._last_stamp_ns) * 1e-9) \
+                if self._next_solve_ns is not None else 0.0
+            self._integrate(self._u, min(dt_s, remaining))
+            x[6:12] = 0.0
+            self._u = np.zeros(6)
+            self._plan = None
         ad, bd = self._vestibular_step(dt_s)
         x[_N_PLATFORM:] = ad @ x[_N_PLATFORM:] + bd @ self._last_error
+
+    def _integrate(self, u, dt_s):
+        x = self._x
+        x[0:6] += x[6:12] * dt_s + 0.5 * u * dt_s * dt_s
+        x[6:12] += u * dt_s
 
     def _vestibular_step(self, dt_s):
         key = round(dt_s * 1e9)
@@ -548,7 +597,7 @@ class MpcCueing:
         """One input sample: classical beside, maybe a solve, the output row."""
         classical = self._classical.step(stamp_ns, f, w)
         fw, dw = classical[15:18], classical[18:21]
-        r_now = np.concatenate([fw - (0.0, 0.0, self.params.gravity_m_s2), w])
+        r_now = _clip_reference(np.concatenate([fw - (0.0, 0.0, self.params.gravity_m_s2), w]))
         first = self._last_stamp_ns is None
         if not first:
             self._advance(dt_s)
@@ -559,13 +608,12 @@ class MpcCueing:
                 self._plan_start_ns = stamp_ns
                 self._u = self._plan[0].copy()
             else:
-                self._u = self._fallback_input(stamp_ns, classical, dt_s)
+                self._u = self._fallback_input(stamp_ns)
             period = round(self.mpc.control_period_s * 1e9)
             self._next_solve_ns = (stamp_ns if self._next_solve_ns is None else
                                    self._next_solve_ns) + period
             if self._next_solve_ns <= stamp_ns:     # a gap: the schedule restarts here
                 self._next_solve_ns = stamp_ns + period
-        self._fallback_rate = classical[9:12].copy()
         x = self._x
         self._last_error = self._model.ce @ x[:_N_PLATFORM] + self._model.de @ self._u - r_now
         row_out[0:12] = x[0:12]
@@ -577,19 +625,15 @@ class MpcCueing:
         row_out[22] = x[4]
         self._last_stamp_ns = stamp_ns
 
-    def _fallback_input(self, stamp_ns, classical, dt_s):
+    def _fallback_input(self, stamp_ns):
         """The input when a solve failed (module doc, *Time*): the last plan where it still
-        reaches, else the classical filter's accelerations."""
+        reaches, else braking the platform to rest over one control period."""
         if self._plan is not None:
             k = int(np.searchsorted(self._edges, (stamp_ns - self._plan_start_ns) * 1e-9,
                                     side='right')) - 1
             if k < len(self._plan):
                 return self._plan[k].copy()
-        u = np.zeros(6)
-        u[0:3] = classical[12:15]
-        if self._fallback_rate is not None and dt_s > 0:
-            u[3:6] = (classical[9:12] - self._fallback_rate) / dt_s
-        return u
+        return -self._x[6:12] / self.mpc.control_period_s
 
     def step(self, stamp_ns, specific_force, angular_velocity):
         """One sample (the live node's path); the output row of WashoutFilter.step."""
@@ -622,7 +666,8 @@ class MpcCueing:
         """``stamp -> (N, 6)`` the block's own reference averaged over each horizon step."""
         probe = WashoutFilter(self.params, self.washout_position, self.platform_centre)
         fw = probe.run(stamps, f, w).specific_force_at_washout
-        ref = np.concatenate([fw - (0.0, 0.0, self.params.gravity_m_s2), w], axis=1)
+        ref = _clip_reference(np.concatenate([fw - (0.0, 0.0, self.params.gravity_m_s2), w],
+                                             axis=1))
         t = (stamps - stamps[0]) * 1e-9
         # each sample holds until the next; integral of the reference up to each stamp
         span = np.diff(t, append=t[-1] + (t[-1] - t[-2] if t.size > 1 else 0.01))

@@ -75,10 +75,13 @@ import yaml
 from washout_ros.core.config import (
     default_config_path,
     flatten,
+    METHODS,
+    MPC_PARAMETER_NAMES,
     PLATFORM_PARAMETER_NAMES,
     WASHOUT_PARAMETER_NAMES,
 )
 from washout_ros.core.errors import ConfigError, WashoutError
+from washout_ros.core.mpc import MpcParameters
 from washout_ros.core.platform import PlatformGeometry
 from washout_ros.core.washout import WashoutParameters
 
@@ -86,7 +89,8 @@ __all__ = [
     'Spec', 'declare', 'values', 'check_specs', 'validator', 'DropCounter', 'run',
     'make_executor', 'spin_until_shutdown',
     'SENSOR_QOS', 'STREAM_QOS', 'LOW_RATE_QOS', 'MARKER_QOS', 'COMMAND_QOS', 'COMMAND_OUT_QOS',
-    'washout_specs', 'platform_specs', 'OPTIONAL_DOUBLE_ARRAY', 'ShutdownSignals',
+    'washout_specs', 'cueing_specs', 'platform_specs', 'OPTIONAL_DOUBLE_ARRAY',
+    'ShutdownSignals',
     'init_or_exit', 'with_default_params', 'report_undeclared', 'parameter_help',
     'print_help_if_asked', 'ConfigConsensus', 'EXIT_CONFIG', 'ros_arguments',
     'check_params_file', 'params_file_problem', 'rcl_reason', 'watch_garbage_collection',
@@ -429,6 +433,53 @@ def washout_specs():
     for name, field in WASHOUT_PARAMETER_NAMES.items():
         description, low, high = _WASHOUT_DOC[name]
         default = _plain(getattr(defaults, field))
+        length = len(default) if isinstance(default, list) else None
+        out.append(Spec(name, default, description, low, high, length=length))
+    return out
+
+
+_MPC_DOC = {
+    'mpc.control_period_s': ('time between solves of the model predictive cueing, s', 0.001,
+                             1.0),
+    'mpc.horizon_s': ('prediction horizon, s', 0.01, 10.0),
+    'mpc.horizon_steps': ('steps over the horizon', 1, 100),
+    'mpc.fine_steps': ('leading steps of one control period each (the rest share the '
+                       'remainder of the horizon)', 0, 100),
+    'mpc.weight.specific_force': ('weight on the perceived specific-force error [x, y, z], per '
+                                  'm/s^2', 0.0, 1e4),
+    'mpc.weight.angular_velocity': ('weight on the perceived angular-velocity error [roll, '
+                                    'pitch, yaw], per rad/s', 0.0, 1e4),
+    'mpc.weight.position': ('home pull on the pose [x, y, z, roll, pitch, yaw], per m and rad',
+                            0.0, 1e4),
+    'mpc.weight.velocity': ('weight on the pose rate, per m/s and rad/s', 0.0, 1e4),
+    'mpc.weight.acceleration': ('weight on the commanded acceleration, per m/s^2 and rad/s^2',
+                                0.0, 1e4),
+    'mpc.weight.jerk': ('weight on the change of the commanded acceleration, per m/s^3 and '
+                        'rad/s^3', 0.0, 1e4),
+    'mpc.prediction_cutoff_hz': ('the constant prediction holds the vehicle motion below this '
+                                 'frequency; what lies above fades with its time constant, Hz',
+                                 0.01, 100.0),
+    'mpc.prediction_decay_s': ('time constant of the held motion\'s decay over the horizon, s '
+                               '(0: held)', 0.0, 100.0),
+    'mpc.budget_s': ('time budget of one solve; a solve past it falls back (counted on '
+                     'diagnostics), s (0: none)', 0.0, 1.0),
+    'mpc.length_margin_m': ('actuator length margin the MPC keeps inside the stroke, m', 0.0,
+                            1.0),
+    'mpc.rate_margin': ('fraction of the actuator rate limit the MPC keeps in reserve', 0.0,
+                        0.99),
+    'mpc.max_iter': ('OSQP iteration limit per solve', 1, 100000),
+}
+
+
+def cueing_specs():
+    """Specs of the cueing method (``method``) and of the MPC (``MPC_PARAMETER_NAMES``)."""
+    defaults = MpcParameters()
+    out = [Spec('method', METHODS[0], 'cueing method: classical (the washout filter, eqs. 1-4) '
+                'or mpc (model predictive cueing); a change crossfades like other parameters')]
+    for name, field in MPC_PARAMETER_NAMES.items():
+        description, low, high = _MPC_DOC[name]
+        value = getattr(defaults, field)
+        default = value if isinstance(value, int) else _plain(value)
         length = len(default) if isinstance(default, list) else None
         out.append(Spec(name, default, description, low, high, length=length))
     return out

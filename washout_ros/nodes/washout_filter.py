@@ -48,6 +48,16 @@ without tilt, so the fade is stretched where needed to keep its own contribution
 angular rate under the tilt-coordination rate limit (a sustained tilt handed over faster would
 be felt as a rotation). ``0`` switches both to an immediate change.
 
+Cueing method
+-------------
+``method: classical`` runs the classical washout; ``method: mpc`` the model predictive cueing
+(:mod:`washout_ros.core.mpc`), with its solve budget (``mpc.budget_s``): a solve that fails or
+overruns it falls back for that control period (counted on ``diagnostics`` as
+``mpc_fallbacks_*``, level WARN), never with a jump. A change of ``method`` or of any ``mpc.*``
+parameter crossfades like any other parameter change. The MPC needs the platform geometry
+(``platform.*``, the same values as ``inverse_kinematics``; ``diagnostics`` says when they
+disagree).
+
 Topics: ``vehicle/imu`` (sub), ``platform/pose``, ``platform/twist``, ``diagnostics`` (pub).
 QoS: :mod:`washout_ros.nodes.common`.
 """
@@ -62,9 +72,11 @@ from washout_ros import conversions as cv
 from washout_ros.core import config as cfg
 from washout_ros.core.errors import WashoutError
 from washout_ros.core.safety import DEFAULT_MAX_GAP_S
-from washout_ros.core.washout import WashoutFilter
+from washout_ros.core.chain import make_cueing, SimulatorConfig
+from washout_ros.core.mpc import MpcCueing
 from washout_ros.nodes.common import (
     ConfigConsensus,
+    cueing_specs,
     declare,
     DropCounter,
     LOW_RATE_QOS,
@@ -75,6 +87,7 @@ from washout_ros.nodes.common import (
     Spec,
     STREAM_QOS,
     Throttle,
+    platform_specs,
     validator,
     values,
     washout_specs,
@@ -85,7 +98,7 @@ __all__ = ['WashoutFilterNode', 'PositionRamp', 'Crossfade', 'smoothstep', 'main
 
 def specs():
     """The node's parameters."""
-    return washout_specs() + [
+    return washout_specs() + cueing_specs() + platform_specs() + [
         Spec('washout_position', [0.0, 0.0, 0.0], 'washout position r_w (eq. 5): vehicle body '
              'frame, m from the CG; settable at runtime (ramped, see washout_position_ramp_s)',
              -50.0, 50.0, length=3),
@@ -105,7 +118,8 @@ def specs():
 
 
 #: Parameters other nodes hold copies of (:class:`~washout_ros.nodes.common.ConfigConsensus`).
-_SHARED = ('cabin.platform_centre_m', 'gravity_m_s2', 'transfer.angular_acceleration_cutoff_hz')
+_SHARED = ('cabin.platform_centre_m', 'gravity_m_s2', 'transfer.angular_acceleration_cutoff_hz') \
+    + tuple(s.name for s in platform_specs())
 
 
 def smoothstep(u):
@@ -137,17 +151,18 @@ class PositionRamp:
 
 
 def _source_step(source, stamp_ns, f, w):
-    if isinstance(source, WashoutFilter):
-        row = source.step(stamp_ns, f, w)
-        return row[0:6], row[6:12]
-    return source.step(stamp_ns, f, w)
+    if isinstance(source, Crossfade):
+        return source.step(stamp_ns, f, w)
+    row = source.step(stamp_ns, f, w)
+    return row[0:6], row[6:12]
 
 
 class Crossfade:
     """Output moving from ``old`` to ``new`` over at least ``duration_ns`` of stamp time.
 
-    ``old`` is a :class:`WashoutFilter` or another :class:`Crossfade` (a set during a fade
-    fades from wherever the output is), ``new`` a filter. Both run on every sample. The
+    ``old`` is a cueing method (:func:`~washout_ros.core.chain.make_cueing`) or another
+    :class:`Crossfade` (a set during a fade fades from wherever the output is), ``new`` a
+    cueing method. Both run on every sample. The
     duration is stretched, at the first sample, so that the blend alone turns the platform no
     faster than ``max_angle_rate_rad_s`` (the tilt-coordination rate limit: the new filter
     starts with no tilt, and fading a tilt out faster than the limit would be felt as a
@@ -198,14 +213,15 @@ class WashoutFilterNode(Node):
         self._specs = specs()
         p = declare(self, self._specs)
         self._centre = cfg.platform_centre(p)
-        params, r = self._build(p)
+        config, r = self._build(p)
         # _filter has the parameters in force; _source is what runs (it or a crossfade)
-        self._filter = WashoutFilter(params, r, self._centre)
+        self._filter = self._make(config, r)
         self._source = self._filter
-        # load the compiled kernel now (first and later samples), not on the stream
-        scratch = WashoutFilter(params, r, self._centre)
+        # load the compiled kernels now (first and later samples), not on the stream
+        scratch = self._make(config, r)
         for stamp_ns in (0, 1_000_000):
-            scratch.step(stamp_ns, (0.0, 0.0, params.gravity_m_s2), (0.0, 0.0, 0.0))
+            scratch.step(stamp_ns, (0.0, 0.0, config.washout.gravity_m_s2), (0.0, 0.0, 0.0))
+        self._fallbacks_reported = 0
         self._ramp_ns = int(round(p['washout_position_ramp_s'] * 1e9))
         self._ramp = None
         self._last_stamp_ns = None
@@ -224,7 +240,7 @@ class WashoutFilterNode(Node):
         self._diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', LOW_RATE_QOS)
         self._sub = self.create_subscription(Imu, 'vehicle/imu', self._on_imu, SENSOR_QOS,
                                              raw=True)
-        self._consensus = ConfigConsensus(self, {k: p[k] for k in _SHARED})
+        self._consensus = ConfigConsensus(self, {k: p[k] for k in _SHARED if k in p})
         self._diag_timer = self.create_timer(p['diagnostics_period_s'],
                                              self._publish_diagnostics)
         self.add_on_set_parameters_callback(validator(self, self._specs, self._build))
@@ -239,18 +255,30 @@ class WashoutFilterNode(Node):
 
     @staticmethod
     def _build(candidate):
-        """The core objects of a parameter set; raises ConfigError when it is invalid."""
-        return cfg.washout_parameters(candidate), cfg.washout_position(candidate)
+        """The core objects of a parameter set (a SimulatorConfig without occupants, and the
+        washout position); raises ConfigError when it is invalid."""
+        config = SimulatorConfig(washout=cfg.washout_parameters(candidate),
+                                 platform=cfg.platform_geometry(candidate),
+                                 platform_centre_m=cfg.platform_centre(candidate),
+                                 method=cfg.cueing_method(candidate),
+                                 mpc=cfg.mpc_parameters(candidate))
+        return config, cfg.washout_position(candidate)
+
+    @staticmethod
+    def _make(config, r):
+        return make_cueing(config, r, realtime=True)
 
     def _apply(self, parameters):
         names = {q.name for q in parameters}
-        params, r = self._build(values(self, self._specs))
+        config, r = self._build(values(self, self._specs))
         self._ramp_ns = int(round(self.get_parameter('washout_position_ramp_s').value * 1e9))
         immediate = self._ramp_ns <= 0 or not self._filter.primed
-        if names & set(cfg.WASHOUT_PARAMETER_NAMES):
-            fresh = WashoutFilter(params, self._filter.washout_position, self._centre)
+        if names & (set(cfg.WASHOUT_PARAMETER_NAMES) | set(cfg.MPC_PARAMETER_NAMES) |
+                    {'method'}):
+            fresh = self._make(config, self._filter.washout_position)
             self._source = fresh if immediate else Crossfade(
-                self._source, fresh, self._ramp_ns, float(np.min(params.tilt_max_rate_rad_s)))
+                self._source, fresh, self._ramp_ns,
+                float(np.min(config.washout.tilt_max_rate_rad_s)))
             self._filter = fresh
         if 'washout_position' in names:
             if immediate:
@@ -317,9 +345,23 @@ class WashoutFilterNode(Node):
     def _publish_diagnostics(self):
         dropped = self._drops.total
         resets = sum(self.resets.values())
+        fallbacks = {}
+        for filt in (self._source.filters() if isinstance(self._source, Crossfade) else
+                     (self._source,)):
+            if isinstance(filt, MpcCueing):
+                for k, v in filt.fallbacks.items():
+                    fallbacks[k] = fallbacks.get(k, 0) + v
+        fallen = sum(fallbacks.values())
+        # a new MPC (a parameter change) counts afresh
+        new_fallbacks = fallen - self._fallbacks_reported if fallen >= \
+            self._fallbacks_reported else fallen
         level = 'warn' if dropped > self._drops_reported or resets > self._resets_reported \
-            else 'ok'
+            or new_fallbacks else 'ok'
         parts = []
+        if new_fallbacks:
+            parts.append(f'{new_fallbacks} MPC solves fell back (failed or over budget) since '
+                         'the last report')
+        self._fallbacks_reported = fallen
         if dropped > self._drops_reported:
             parts.append(f'{dropped - self._drops_reported} messages dropped since the last '
                          'report')
@@ -333,9 +375,12 @@ class WashoutFilterNode(Node):
                    'washout_position_m': self._filter.washout_position.round(6).tolist(),
                    'washout_position_ramping': self._ramp is not None,
                    'parameters_crossfading': isinstance(self._source, Crossfade),
+                   'method': self.get_parameter('method').value,
+                   **{f'mpc_fallbacks_{k}': v for k, v in sorted(fallbacks.items())},
                    **{f'resets_{k}': v for k, v in sorted(self.resets.items())}}
         stamp = self.get_clock().now().nanoseconds
-        self._consensus.update({k: self.get_parameter(k).value for k in _SHARED})
+        self._consensus.update({k: v for k, v in values(self, self._specs).items()
+                                if k in _SHARED})
         self._diag_pub.publish(cv.diagnostic_array(
             stamp, [(f'{self.get_name()}: washout', level, message, 'washout_filter',
                      values_), self._consensus.status()]))

@@ -1,0 +1,185 @@
+"""Model predictive cueing (:mod:`washout_ros.core.mpc`), against analytic results.
+
+- with the limits far away, a long horizon and the future known, the MPC renders a surge the
+  platform can reproduce exactly: the platform follows the vehicle's own displacement;
+- whatever it is fed (the fuzzed streams of the safety tests), its commanded pose stays inside
+  the actuator limits by its own constraints, before any limiter, and finite;
+- a solver failure falls back without a jump and is counted;
+- the tilt rate stays within the classical filter's threshold of the vehicle's rotation;
+- knowing the future (preview) is never worse than the constant prediction on the bundled
+  realistic bags;
+- the batch and streaming paths agree, and the chain (simulate) runs it.
+"""
+
+import math
+import os
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+import numpy as np
+from numpy.testing import assert_allclose
+import osqp
+import pytest
+
+from washout_ros.bag import read_imu
+from washout_ros.core.chain import load_config, simulate
+from washout_ros.core.errors import ConfigError, InputError
+from washout_ros.core.mpc import horizon_steps_s, MpcCueing, MpcParameters, tilt_rate_excess
+from washout_ros.core.platform import leg_lengths, PlatformGeometry
+from washout_ros.core.washout import STANDARD_GRAVITY, WashoutParameters
+
+G = STANDARD_GRAVITY
+BAGS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), 'bags')
+GEOMETRY = PlatformGeometry.default()
+
+
+def _rest(n):
+    return np.tile([0.0, 0.0, G], (n, 1)), np.zeros((n, 3))
+
+
+def test_an_exactly_renderable_surge_is_rendered():
+    # vehicle displacement X (1 - cos wt) / 2: 5 cm at 0.4 Hz, inside the stroke; its
+    # acceleration X w^2 / 2 cos wt is what the platform can reproduce by moving the same way
+    rate, x_amp, freq = 100.0, 0.05, 0.4
+    t = np.arange(0.0, 10.0, 1.0 / rate)
+    wt = 2 * np.pi * freq * t
+    f, w = _rest(t.size)
+    f[:, 0] = x_amp * (2 * np.pi * freq) ** 2 / 2 * np.cos(wt)
+    mpc = MpcParameters(weight_position=1e-3, weight_velocity=1e-3, weight_acceleration=1e-3,
+                        weight_jerk=1e-4, horizon_s=3.0)
+    cue = MpcCueing(WashoutParameters(), mpc, GEOMETRY)
+    out = cue.run(t, f, w, preview=True)
+    # after the first second (the vestibular model's and the input's start-up), the
+    # simulator's specific force, translation less the gravity of the pitch, is the vehicle's
+    keep = t > 1.0
+    rendered = out.acceleration[keep, 0] - G * np.sin(out.pose[keep, 4])
+    amplitude = f[:, 0].max()
+    assert np.sqrt(np.mean((rendered - f[keep, 0]) ** 2)) < 0.02 * amplitude
+    # by moving, not tilting (a tilt would be felt as rotation), and well inside its stroke
+    # (an offset or a slow drift of x changes no cue; the tiny home pull allows it)
+    assert np.abs(out.pose[:, 4]).max() < 2e-3
+    assert np.abs(out.pose[:, [1, 2, 3, 5]]).max() < 1e-4
+    assert np.abs(out.pose[:, 0]).max() < 2 * x_amp
+    assert cue.fallbacks == {}
+
+
+def test_streaming_equals_batch_and_the_chain_runs_it():
+    config = load_config()
+    t = np.arange(0.0, 3.0, 0.01)
+    f, w = _rest(t.size)
+    f[:, 1] = 2.0 * np.sin(2 * np.pi * 0.3 * t)
+    w[:, 2] = 0.2 * np.sin(2 * np.pi * 0.3 * t)
+    stamps = np.rint(t * 1e9).astype(np.int64)
+    batch = MpcCueing(config.washout, config.mpc, config.platform,
+                      config.washout_position_m, config.platform_centre_m)
+    rows = batch.run(stamps, f, w)
+    stream = MpcCueing(config.washout, config.mpc, config.platform,
+                       config.washout_position_m, config.platform_centre_m)
+    got = np.array([stream.step(s, a, b) for s, a, b in zip(stamps, f, w)])
+    assert_allclose(got[:, :6], rows.pose, rtol=0, atol=1e-12)
+    res = simulate(config, t, f, w, method='mpc')
+    assert_allclose(res.commanded_pose, rows.pose, rtol=0, atol=1e-12)
+
+
+_signal = st.one_of(st.floats(-30.0, 30.0), st.sampled_from([1e4, -1e4, 300.0, math.nan]))
+_gap_ns = st.one_of(st.sampled_from([10_000_000, 10_000_000, 0, 30 * 10**9]),
+                    st.integers(1, 50_000_000))
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.lists(st.tuples(_gap_ns, st.lists(_signal, min_size=6, max_size=6)),
+                min_size=1, max_size=60))
+def test_the_commanded_pose_stays_inside_the_limits_whatever_it_is_fed(samples):
+    cue = MpcCueing(WashoutParameters(), MpcParameters(), GEOMETRY, (0.3, 0.0, -0.4),
+                    (0.0, 0.0, 0.0))
+    stamp = 10**12
+    last = None
+    for gap_ns, v in samples:
+        stamp += gap_ns
+        f, w = [v[0], v[1], v[2] + G], v[3:]
+        if not all(math.isfinite(x) for x in v) or (last is not None and stamp <= last):
+            with pytest.raises(InputError):
+                cue.step(stamp, f, w)
+            continue
+        row = cue.step(stamp, f, w)
+        last = stamp
+        assert np.all(np.isfinite(row))
+        lengths = leg_lengths(GEOMETRY, row[:6])
+        # its own constraints keep it inside, before any limiter (the linearisation error
+        # stays inside the 5 mm margin)
+        assert np.all(lengths >= GEOMETRY.min_length_m) and \
+            np.all(lengths <= GEOMETRY.max_length_m), (lengths, row[:6])
+
+
+def test_a_failed_solve_falls_back_without_a_jump_and_is_counted(monkeypatch):
+    t = np.arange(0.0, 4.0, 0.01)
+    f, w = _rest(t.size)
+    f[:, 0] = 1.5 * np.sin(2 * np.pi * 0.5 * t)
+    cue = MpcCueing(WashoutParameters(), MpcParameters(), GEOMETRY)   # no budget: no timing
+    ref = MpcCueing(WashoutParameters(), MpcParameters(), GEOMETRY).run(t, f, w)
+    solve = cue._solver.solve
+    calls = {'n': 0}
+
+    class Failed:
+        def __init__(self, result):
+            self.x = result.x
+            self.info = type('Info', (), {'status_val': osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE,
+                                          'prim_res': 1.0})()
+
+    def flaky(raise_error=None):
+        calls['n'] += 1
+        result = solve(raise_error=False)
+        return Failed(result) if 50 <= calls['n'] < 60 else result
+
+    monkeypatch.setattr(cue._solver, 'solve', flaky)
+    out = np.array([cue.step(int(round(s * 1e9)), a, b) for s, a, b in zip(t, f, w)])
+    assert cue.fallbacks == {'solver_failed': 10}
+    # the pose and its rate stay continuous: no sample moves further than the reference's
+    # largest step (plus the rate change one held acceleration allows)
+    step = np.abs(np.diff(out[:, :6], axis=0)).max(axis=0)
+    assert np.all(step <= 1.5 * np.abs(np.diff(ref.pose, axis=0)).max(axis=0) + 1e-6)
+    # the plan carries the platform while the solver fails: close to the solved run
+    assert np.abs(out[:, 0] - ref.pose[:, 0]).max() < 0.02
+
+
+def test_tilt_rate_stays_within_the_threshold_of_the_vehicle_rotation():
+    # a sustained surge asks for a large tilt; the platform turns at most 3 deg/s while the
+    # vehicle does not rotate
+    t = np.arange(0.0, 6.0, 0.01)
+    f, w = _rest(t.size)
+    f[t > 0.5, 0] = 3.0
+    params = WashoutParameters()
+    out = MpcCueing(params, MpcParameters(), GEOMETRY).run(t, f, w)
+    excess = tilt_rate_excess(out.pose_rate, w)
+    assert excess.max() <= params.tilt_max_rate_rad_s.max()
+    assert out.pose[-1, 4] < -0.05            # it did tilt (nose up) to render the surge
+    # the same check by hand on a rotating vehicle: inside [min(0, w), max(0, w)] +- threshold
+    rate = np.array([[0, 0, 0, 0.1, 0.0, 0], [0, 0, 0, -0.02, 0.3, 0]], dtype=float)
+    omega = np.array([[0.05, 0.0, 0.0], [0.05, 0.0, 0.0]])
+    assert_allclose(tilt_rate_excess(rate, omega), [[0.0, 0.05], [0.3, 0.02]])
+
+
+@pytest.mark.parametrize('name', ['lane_change', 'launch_brake', 'slalom_rough'])
+def test_preview_is_never_worse_than_the_constant_prediction(name):
+    config = load_config()
+    series = read_imu(os.path.join(BAGS, name))
+    keep = series.stamp_ns <= series.stamp_ns[0] + 15 * 10**9    # 15 s of each bag
+    args = (series.stamp_ns[keep], series.specific_force[keep], series.angular_velocity[keep])
+    constant = simulate(config, *args, method='mpc')
+    preview = simulate(config, *args, method='mpc', preview=True)
+    for occupant in constant.fidelity:
+        assert preview.fidelity[occupant].mse_specific_force <= \
+            constant.fidelity[occupant].mse_specific_force
+
+
+def test_parameters_are_checked():
+    assert_allclose(horizon_steps_s(MpcParameters()).sum(), MpcParameters().horizon_s)
+    assert_allclose(horizon_steps_s(MpcParameters())[:5], 0.02)
+    with pytest.raises(ConfigError, match='fine_steps'):
+        MpcParameters(fine_steps=30)
+    with pytest.raises(ConfigError, match='weight_position'):
+        MpcParameters(weight_position=[1.0, -1.0, 0, 0, 0, 0])
+    with pytest.raises(ConfigError, match='horizon_steps'):
+        MpcParameters(horizon_steps=2.5)
+    with pytest.raises(ConfigError, match='rate_margin'):
+        MpcParameters(rate_margin=1.0)
