@@ -24,9 +24,10 @@
   <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- mcap (the MCAP reader/writer of the bag tools) has no rosdep key: rosdistro defines
-       neither python3-mcap nor a pip key for it (checked in test/test_package.py). A ROS user
-       installs it with pip: see the README, "In a ROS 2 workspace". -->
+  <!-- mcap (the MCAP reader/writer of the bag tools) and osqp (the QP solver of the model
+       predictive cueing) have no rosdep key: rosdistro defines neither python3-mcap nor
+       python3-osqp nor a pip key for them (checked in test/test_package.py). A ROS user
+       installs them with pip: see the README, "In a ROS 2 workspace". -->
   <!-- for launch/washout.launch.py -->
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>

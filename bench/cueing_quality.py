@@ -12,7 +12,12 @@ For every scenario (the tuning set ``fig6`` + ``scenarios.REALISTIC``, and the h
     with the classical tuning this package shipped before (``CLASSICAL``);
 ``default``
     the shipped default (``config/*.yaml``): the complete classical washout, tuned by
-    ``bench/tune_default.py`` on the tuning set only.
+    ``bench/tune_default.py`` on the tuning set only;
+``mpc``
+    the model predictive cueing (``method: mpc``, the config's ``mpc.*``) with the live
+    prediction: the present motion held over the horizon (:mod:`washout_ros.core.mpc`);
+``mpc_prev``
+    the same MPC seeing the manoeuvre's future (``washout_replay --method mpc --preview``).
 
 Columns: specific-force MSE, (m/s^2)^2, and its ratio to standing still; specific-force
 correlation; angular-velocity MSE, (rad/s)^2, and correlation; delay of the specific force (lag
@@ -23,10 +28,18 @@ A second table compares the two readings of step 5 at washout positions away fro
 centre (the crew heads of the SPAAG): the cabin moving about the washout point (default) and
 the platform rotating about its own centre (``pivot_mode: paper``).
 
+The tilt-rate column: for the classical filter the rate of its tilt-coordination channel; for
+the MPC, which has no separate channel, how far the platform's roll and pitch rates leave the
+vehicle's (:func:`~washout_ros.core.mpc.tilt_rate_excess`).
+
 Ends with one line of name=value pairs: ``worst_ratio_to_static`` (the master occupant, worst
 over the realistic manoeuvres, held-out included, single and SPAAG), ``max_limited_share``,
-``max_tilt_rate_deg_s``, ``lane_change_driver_corr`` and the held-out worst ratio apart.
-Run: ``python bench/cueing_quality.py`` from the package root (about half a minute).
+``max_tilt_rate_deg_s``, ``lane_change_driver_corr`` and the held-out worst ratio apart; then
+for the MPC, worst over the same cases of its MSE over the classical default's:
+``mpc_ratio_to_classical``, ``mpc_preview_ratio_to_classical``, the worst angular-velocity MSE
+ratio to the default (``mpc_w_ratio_to_classical``), ``lane_change_mpc_corr``,
+``mpc_max_limited_share``, ``mpc_max_tilt_rate_deg_s``.
+Run: ``python bench/cueing_quality.py`` from the package root (about three minutes).
 """
 
 import dataclasses
@@ -39,6 +52,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
 from washout_ros.core.chain import load_config, simulate  # noqa: E402
+from washout_ros.core.mpc import tilt_rate_excess  # noqa: E402
 from washout_ros.core.scenarios import HELD_OUT, make_scenario, REALISTIC  # noqa: E402
 from washout_ros.core.washout import WashoutParameters  # noqa: E402
 
@@ -62,12 +76,17 @@ def variants(config):
     paper = WashoutParameters(**CLASSICAL, gravity_m_s2=config.washout.gravity_m_s2,
                               angular_acceleration_cutoff_hz=(
                                   config.washout.angular_acceleration_cutoff_hz))
-    return (('paper', dataclasses.replace(config, washout=paper)), ('default', config))
+    return (('paper', dataclasses.replace(config, washout=paper), {}), ('default', config, {}),
+            ('mpc', config, {'method': 'mpc'}),
+            ('mpc_prev', config, {'method': 'mpc', 'preview': True}))
 
 
-def row(res, name):
+def row(res, name, mpc, angular_velocity):
     fid = res.fidelity[name]
-    tilt_rate = np.abs(np.diff(res.washout.tilt, axis=0)).max() / np.diff(res.t).min()
+    if mpc:
+        tilt_rate = tilt_rate_excess(res.washout.pose_rate, angular_velocity).max()
+    else:
+        tilt_rate = np.abs(np.diff(res.washout.tilt, axis=0)).max() / np.diff(res.t).min()
     return {'mse_f': fid.mse_specific_force, 'still_f': fid.still_mse_specific_force,
             'ratio_f': fid.ratio_specific_force, 'corr_f': fid.correlation_specific_force,
             'mse_w': fid.mse_angular_velocity, 'still_w': fid.still_mse_angular_velocity,
@@ -81,7 +100,7 @@ def row(res, name):
 def main():
     header = (f'{"scenario":20s} {"cabin":6s} {"occupant":10s} {"method":8s} {"MSE f":>8s} '
               f'{"ratio":>6s} {"corr f":>7s} {"MSE w":>9s} {"corr w":>7s} {"delay":>7s} '
-              f'{"false":>6s} {"limit":>6s} {"usage":>7s}')
+              f'{"false":>6s} {"limit":>6s} {"usage":>7s} {"tilt":>5s}')
     print('Perceived specific force / angular velocity, vehicle vs simulator; ratio = MSE over '
           'the platform standing still\n' + header)
     worst = {'tuning': 0.0, 'held_out': 0.0}
@@ -89,27 +108,32 @@ def main():
     max_limited = 0.0
     max_tilt = 0.0
     lane_corr = float('nan')
+    mpc = {'mpc': 0.0, 'mpc_prev': 0.0, 'w': 0.0, 'limited': 0.0, 'tilt': 0.0,
+           'corr': float('nan')}
     for group, names in (('tuning', TUNING), ('held_out', HELD_OUT)):
         print(f'-- {group.replace("_", "-")} --')
         for scen in names:
             s = make_scenario(scen, 100.0)
             for cabin, path, master in CONFIGS:
                 config = load_config(os.path.join(ROOT, path))
-                results = [(label, simulate(c, s.t, s.specific_force, s.angular_velocity))
-                           for label, c in variants(config)]
+                results = [(label, simulate(c, s.t, s.specific_force, s.angular_velocity,
+                                            **kw)) for label, c, kw in variants(config)]
                 for occ in config.occupants:
-                    first = row(results[0][1], occ.name)
+                    first = row(results[0][1], occ.name, False, s.angular_velocity)
                     print(f'{scen:20s} {cabin:6s} {occ.name:10s} {"still":8s} '
                           f'{first["still_f"]:8.4f} {1.0:6.3f} {0.0:7.3f} '
                           f'{first["still_w"]:9.2e} {0.0:7.3f} {"":>7s} {0.0:6.1f} {0.0:6.1f} '
                           f'{0.0:7.4f}')
+                    by_label = {}
                     for label, res in results:
-                        r = row(res, occ.name)
+                        r = by_label[label] = row(res, occ.name, label.startswith('mpc'),
+                                                  s.angular_velocity)
                         flag = '  WORSE THAN STILL' if r['ratio_f'] > 1.0 else ''
                         print(f'{scen:20s} {cabin:6s} {occ.name:10s} {label:8s} '
                               f'{r["mse_f"]:8.4f} {r["ratio_f"]:6.3f} {r["corr_f"]:7.3f} '
                               f'{r["mse_w"]:9.2e} {r["corr_w"]:7.3f} {r["delay_ms"]:7.0f} '
-                              f'{r["false"]:6.1f} {r["limited"]:6.1f} {r["usage"]:7.4f}{flag}')
+                              f'{r["false"]:6.1f} {r["limited"]:6.1f} {r["usage"]:7.4f} '
+                              f'{r["tilt_deg_s"]:5.1f}{flag}')
                         if occ.name != master or scen == 'fig6':
                             continue
                         if label == 'default':
@@ -118,14 +142,28 @@ def main():
                             max_tilt = max(max_tilt, r['tilt_deg_s'])
                             if scen == 'lane_change' and cabin == 'single':
                                 lane_corr = r['corr_f']
-                        else:
+                        elif label == 'paper':
                             worst_paper = max(worst_paper, r['ratio_f'])
+                        else:
+                            d = by_label['default']
+                            mpc[label] = max(mpc[label], r['mse_f'] / d['mse_f'])
+                            if label == 'mpc':
+                                mpc['w'] = max(mpc['w'], r['mse_w'] / d['mse_w'])
+                                if scen == 'lane_change' and cabin == 'single':
+                                    mpc['corr'] = r['corr_f']
+                            mpc['limited'] = max(mpc['limited'], r['limited'] / 100)
+                            mpc['tilt'] = max(mpc['tilt'], r['tilt_deg_s'])
     pivot_table()
     print(f'worst_ratio_to_static={max(worst.values()):.3f} '
           f'heldout_worst_ratio_to_static={worst["held_out"]:.3f} '
           f'tuning_worst_ratio_to_static={worst["tuning"]:.3f} '
           f'paper_worst_ratio_to_static={worst_paper:.3f} max_limited_share={max_limited:.4f} '
-          f'max_tilt_rate_deg_s={max_tilt:.2f} lane_change_driver_corr={lane_corr:.3f}')
+          f'max_tilt_rate_deg_s={max_tilt:.2f} lane_change_driver_corr={lane_corr:.3f} '
+          f'mpc_ratio_to_classical={mpc["mpc"]:.3f} '
+          f'mpc_preview_ratio_to_classical={mpc["mpc_prev"]:.3f} '
+          f'mpc_w_ratio_to_classical={mpc["w"]:.3f} lane_change_mpc_corr={mpc["corr"]:.3f} '
+          f'mpc_max_limited_share={mpc["limited"]:.4f} '
+          f'mpc_max_tilt_rate_deg_s={mpc["tilt"]:.2f}')
     return 0
 
 

@@ -22,7 +22,8 @@ Printed per rate: samples sent (published by ``vehicle_model``), joint states th
 run. The last line is one summary of ``name=value`` pairs.
 
 Run: ``python bench/live_graph.py`` (about 75 s: 20 s per rate plus start-up);
-``--duration-s 5 --rates 1000`` for a quick look.
+``--duration-s 5 --rates 1000`` for a quick look; ``--method mpc`` runs ``washout_filter`` with
+the model predictive cueing.
 """
 
 import argparse
@@ -89,7 +90,7 @@ class Recorder:
                 self.finished = kv['finished'] == 'True'
 
 
-def run_rate(rate_hz, duration_s, domain_id, log_dir):
+def run_rate(rate_hz, duration_s, domain_id, log_dir, method='classical'):
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=domain_id)
     node = rclpy.create_node('live_graph_bench', context=ctx)
@@ -106,7 +107,8 @@ def run_rate(rate_hz, duration_s, domain_id, log_dir):
     thread.start()
     params = {'*': {'rate_hz': float(rate_hz)},
               'vehicle_model': {'scenario': 'fig6', 'scenario_duration_s': float(duration_s),
-                                'start_after_subscribers': 2, 'start_delay_s': 0.5}}
+                                'start_after_subscribers': 2, 'start_delay_s': 0.5},
+              'washout_filter': {'method': method}}
     config = default_config_path()
     downstream = GraphProcesses(domain_id, config, params, executables=DOWNSTREAM,
                                 log_dir=log_dir)
@@ -160,13 +162,15 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--rates', type=float, nargs='+', default=[100.0, 500.0, 1000.0])
     parser.add_argument('--duration-s', type=float, default=20.0)
+    parser.add_argument('--method', choices=('classical', 'mpc'), default='classical',
+                        help="washout_filter's cueing method")
     args = parser.parse_args(argv)
     print(f'live graph: 4 processes, fig6 scenario for {args.duration_s:g} s per rate, '
-          f'{os.cpu_count()} CPUs')
+          f'method {args.method}, {os.cpu_count()} CPUs')
     results = {}
     with tempfile.TemporaryDirectory() as log_dir:
         for i, rate in enumerate(args.rates):
-            r = run_rate(rate, args.duration_s, unique_domain_id(i), log_dir)
+            r = run_rate(rate, args.duration_s, unique_domain_id(i), log_dir, args.method)
             results[rate] = r
             cpu = ', '.join(f'{n} {c:.0f} %' for n, c in r['cpu'].items())
             print(f'{rate:6.0f} Hz: sent {r["sent"]}, received {r["received"]}, lost '

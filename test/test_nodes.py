@@ -678,3 +678,36 @@ def _joint_state_at(stamp_ns, lengths):
     js.name = list(LEG_NAMES)
     js.position = list(lengths)
     return js
+
+
+def test_switching_to_mpc_at_runtime_crossfades_and_then_runs_the_offline_mpc(ros):
+    from washout_ros.core.chain import make_cueing, SimulatorConfig
+    from washout_ros.core.mpc import MpcParameters
+    # no solve budget: the result must not depend on the machine's load
+    node = _washout_node(ros, [Parameter('mpc.budget_s', value=0.0)])
+    poses = ros.collect(PoseStamped, 'platform/pose')
+    pub = ros.helper.create_publisher(Imu, 'vehicle/imu', DEEP)
+    ros.wait_matched(pub, [])
+    stamps = (np.arange(400) * 10_000_000 + 10**9).astype(np.int64)
+    t = (stamps - stamps[0]) * 1e-9
+    f = np.tile([0.0, 0.0, G], (stamps.size, 1))
+    f[:, 0] = 1.0 * np.sin(2 * np.pi * 0.5 * t)
+    w = np.zeros((stamps.size, 3))
+    msgs = [_imu(s, a, b) for s, a, b in zip(stamps, f, w)]
+    k = 100
+    ros.feed(pub, msgs[:k], lambda: node.samples)
+    res = ros.set_parameters(node.get_fully_qualified_name(),
+                             [Parameter('method', value='mpc')])
+    assert res[0].successful, res[0].reason
+    ros.feed(pub, msgs[k:], lambda: node.samples)
+    assert ros.spin_until(lambda: len(poses) == len(msgs))
+    got = np.array([_pose_of(m) for m in poses])
+    # no jump at the switch: every step within what the two methods do per sample
+    classical = WashoutFilter(WashoutParameters(), [0.0, 0.0, 0.0]).run(stamps, f, w).pose
+    config = SimulatorConfig(mpc=MpcParameters(budget_s=0.0))
+    mpc = make_cueing(config, [0.0, 0.0, 0.0], 'mpc').run(stamps[k:], f[k:], w[k:]).pose
+    biggest = max(np.abs(np.diff(classical, axis=0)).max(), np.abs(np.diff(mpc, axis=0)).max())
+    assert np.abs(np.diff(got, axis=0)).max() <= 2.0 * biggest
+    # after the 1 s fade the output is the offline MPC started at sample k
+    assert_allclose(got[k + 110:], mpc[110:], rtol=0, atol=1e-9)
+    assert abs(got[k, 0] - mpc[0, 0]) > 1e-3          # it did fade: not the MPC at once

@@ -71,7 +71,8 @@ def test_colcon_build_installs_what_ros2_run_uses(colcon_install):
 # rosdep/python.yaml (none of them is in rosdep/base.yaml), ROS package keys from
 # jazzy/distribution.yaml (release.packages of the repository named after each). python3-mcap
 # is in neither file (nor any pip key for mcap; base.yaml has only mcap-ros2-support, the C++
-# library), so package.xml does not name it and the README says to pip-install mcap.
+# library), so package.xml does not name it and the README says to pip-install mcap. The same
+# holds for OSQP (no python3-osqp, no pip key), the solver of the model predictive cueing.
 ROSDISTRO_PYTHON_KEYS = {
     'python3-numpy', 'python3-scipy', 'python3-numba', 'python3-yaml', 'python3-matplotlib',
     'python3-pytest', 'python3-hypothesis',
@@ -98,4 +99,4 @@ def test_every_rosdep_key_of_package_xml_exists_in_rosdistro():
                and k not in ROSDISTRO_JAZZY_PACKAGES]
     assert not unknown, (f'not a rosdep key of rosdistro (see the comment above): {unknown}; '
                          'an unknown key makes rosdep install --from-paths fail')
-    assert 'python3-mcap' not in keys
+    assert 'python3-mcap' not in keys and 'python3-osqp' not in keys
