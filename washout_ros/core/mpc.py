@@ -242,15 +242,45 @@ def _zoh(a, b, h):
     return e[:n, :n], e[:n, n:]
 
 
+def _lag_form(a, b, c):
+    """The same system with one first-order lag per state, ``x_i' = (u_j - x_i) / tau_i``,
+    each state of the size of its input: the controllable canonical form of ``tf2ss`` scales
+    states by up to the product of the time constants and slows OSQP down. Works on each block
+    of states one input drives (an axis of the vestibular models, whose poles are real and
+    distinct); a block that is not of that kind is left as it is.
+    """
+    a2, b2, c2 = a.copy(), b.copy(), c.copy()
+    n = a.shape[0]
+    owner = np.argmax(np.abs(np.linalg.matrix_power(np.abs(a) + np.eye(n), n) @ np.abs(b)),
+                      axis=1)
+    for j in range(b.shape[1]):
+        idx = np.nonzero(owner == j)[0]
+        if idx.size == 0:
+            continue
+        block = np.ix_(idx, idx)
+        w, v = np.linalg.eig(a[block])
+        distinct = idx.size == 1 or np.min(np.abs(np.subtract.outer(w, w))
+                                           + np.eye(idx.size) * 1e9) > 1e-9
+        if np.any(np.abs(w.imag) > 0) or np.any(w.real >= 0) or not distinct:
+            continue
+        w, v = w.real, v.real
+        bm = np.linalg.solve(v, b[idx, j])
+        t = v * (bm / -w)[None, :]
+        a2[block] = np.diag(w)
+        b2[idx, j] = np.linalg.solve(t, b[idx, j])
+        c2[:, idx] = c[:, idx] @ t
+    return a2, b2, c2
+
+
 class _Model:
     """The linear model of the module doc: platform double integrators and the vestibular model
     of the error; continuous matrices and their discretisations per step length."""
 
     def __init__(self, gravity):
         vest = [otolith_system(), canal_system()]
-        self.av = scipy.linalg.block_diag(*[s.A for s in vest])
-        self.bv = scipy.linalg.block_diag(*[s.B for s in vest])
-        self.cv = scipy.linalg.block_diag(*[s.C for s in vest])
+        self.av, self.bv, self.cv = _lag_form(scipy.linalg.block_diag(*[s.A for s in vest]),
+                                              scipy.linalg.block_diag(*[s.B for s in vest]),
+                                              scipy.linalg.block_diag(*[s.C for s in vest]))
         if np.any(scipy.linalg.block_diag(*[s.D for s in vest])):
             raise ConfigError('the MPC needs strictly proper vestibular models')
         self.nv = self.av.shape[0]
