@@ -17,7 +17,11 @@ For every scenario (the tuning set ``fig6`` + ``scenarios.REALISTIC``, and the h
     the model predictive cueing (``method: mpc``, the config's ``mpc.*``) with the live
     prediction: the present motion held over the horizon (:mod:`washout_ros.core.mpc`);
 ``mpc_prev``
-    the same MPC seeing the manoeuvre's future (``washout_replay --method mpc --preview``).
+    the same MPC seeing the manoeuvre's future (``washout_replay --method mpc --preview``);
+``optimal``
+    the bound: one optimisation over the whole manoeuvre with the MPC's cost, thresholds and
+    limits (``washout_replay --method optimal``, :class:`~washout_ros.core.mpc.OptimalCueing`).
+    The column ``x bound`` is each method's specific-force MSE over the bound's.
 
 Columns: specific-force MSE, (m/s^2)^2, and its ratio to standing still; specific-force
 correlation; angular-velocity MSE, (rad/s)^2, and correlation; delay of the specific force (lag
@@ -38,7 +42,8 @@ over the realistic manoeuvres, held-out included, single and SPAAG), ``max_limit
 for the MPC, worst over the same cases of its MSE over the classical default's:
 ``mpc_ratio_to_classical``, ``mpc_preview_ratio_to_classical``, the worst angular-velocity MSE
 ratio to the default (``mpc_w_ratio_to_classical``), ``lane_change_mpc_corr``,
-``mpc_max_limited_share``, ``mpc_max_tilt_rate_deg_s``.
+``mpc_max_limited_share``, ``mpc_max_tilt_rate_deg_s``, and the bound's worst ratio to
+standing still and largest limited share (``optimal_*``).
 Run: ``python bench/cueing_quality.py`` from the package root (about three minutes).
 """
 
@@ -78,7 +83,12 @@ def variants(config):
                                   config.washout.angular_acceleration_cutoff_hz))
     return (('paper', dataclasses.replace(config, washout=paper), {}), ('default', config, {}),
             ('mpc', config, {'method': 'mpc'}),
-            ('mpc_prev', config, {'method': 'mpc', 'preview': True}))
+            ('mpc_prev', config, {'method': 'mpc', 'preview': True}),
+            ('optimal', config, {'method': 'optimal'}))
+
+
+#: Methods without a separate tilt channel (their tilt rate is the excess over the vehicle's)
+_WHOLE_PLATFORM = ('mpc', 'mpc_prev', 'optimal')
 
 
 def row(res, name, mpc, angular_velocity):
@@ -100,7 +110,7 @@ def row(res, name, mpc, angular_velocity):
 def main():
     header = (f'{"scenario":20s} {"cabin":6s} {"occupant":10s} {"method":8s} {"MSE f":>8s} '
               f'{"ratio":>6s} {"corr f":>7s} {"MSE w":>9s} {"corr w":>7s} {"delay":>7s} '
-              f'{"false":>6s} {"limit":>6s} {"usage":>7s} {"tilt":>5s}')
+              f'{"false":>6s} {"limit":>6s} {"usage":>7s} {"tilt":>5s} {"x bound":>7s}')
     print('Perceived specific force / angular velocity, vehicle vs simulator; ratio = MSE over '
           'the platform standing still\n' + header)
     worst = {'tuning': 0.0, 'held_out': 0.0}
@@ -109,7 +119,7 @@ def main():
     max_tilt = 0.0
     lane_corr = float('nan')
     mpc = {'mpc': 0.0, 'mpc_prev': 0.0, 'w': 0.0, 'limited': 0.0, 'tilt': 0.0,
-           'corr': float('nan')}
+           'corr': float('nan'), 'bound': 0.0, 'bound_limited': 0.0}
     for group, names in (('tuning', TUNING), ('held_out', HELD_OUT)):
         print(f'-- {group.replace("_", "-")} --')
         for scen in names:
@@ -124,16 +134,17 @@ def main():
                           f'{first["still_f"]:8.4f} {1.0:6.3f} {0.0:7.3f} '
                           f'{first["still_w"]:9.2e} {0.0:7.3f} {"":>7s} {0.0:6.1f} {0.0:6.1f} '
                           f'{0.0:7.4f}')
-                    by_label = {}
+                    by_label = {label: row(res, occ.name, label in _WHOLE_PLATFORM,
+                                           s.angular_velocity) for label, res in results}
+                    bound = by_label['optimal']['mse_f']
                     for label, res in results:
-                        r = by_label[label] = row(res, occ.name, label.startswith('mpc'),
-                                                  s.angular_velocity)
+                        r = by_label[label]
                         flag = '  WORSE THAN STILL' if r['ratio_f'] > 1.0 else ''
                         print(f'{scen:20s} {cabin:6s} {occ.name:10s} {label:8s} '
                               f'{r["mse_f"]:8.4f} {r["ratio_f"]:6.3f} {r["corr_f"]:7.3f} '
                               f'{r["mse_w"]:9.2e} {r["corr_w"]:7.3f} {r["delay_ms"]:7.0f} '
                               f'{r["false"]:6.1f} {r["limited"]:6.1f} {r["usage"]:7.4f} '
-                              f'{r["tilt_deg_s"]:5.1f}{flag}')
+                              f'{r["tilt_deg_s"]:5.1f} {r["mse_f"] / bound:7.1f}{flag}')
                         if occ.name != master or scen == 'fig6':
                             continue
                         if label == 'default':
@@ -144,6 +155,9 @@ def main():
                                 lane_corr = r['corr_f']
                         elif label == 'paper':
                             worst_paper = max(worst_paper, r['ratio_f'])
+                        elif label == 'optimal':
+                            mpc['bound_limited'] = max(mpc['bound_limited'], r['limited'] / 100)
+                            mpc['bound'] = max(mpc['bound'], r['ratio_f'])
                         else:
                             d = by_label['default']
                             mpc[label] = max(mpc[label], r['mse_f'] / d['mse_f'])
@@ -163,7 +177,9 @@ def main():
           f'mpc_preview_ratio_to_classical={mpc["mpc_prev"]:.3f} '
           f'mpc_w_ratio_to_classical={mpc["w"]:.3f} lane_change_mpc_corr={mpc["corr"]:.3f} '
           f'mpc_max_limited_share={mpc["limited"]:.4f} '
-          f'mpc_max_tilt_rate_deg_s={mpc["tilt"]:.2f}')
+          f'mpc_max_tilt_rate_deg_s={mpc["tilt"]:.2f} '
+          f'optimal_worst_ratio_to_static={mpc["bound"]:.3f} '
+          f'optimal_max_limited_share={mpc["bound_limited"]:.4f}')
     return 0
 
 

@@ -22,7 +22,7 @@ import osqp
 import pytest
 
 from washout_ros.bag import read_imu
-from washout_ros.core.chain import load_config, simulate
+from washout_ros.core.chain import load_config, make_cueing, simulate
 from washout_ros.core.errors import ConfigError, InputError
 from washout_ros.core.mpc import horizon_steps_s, MpcCueing, MpcParameters, tilt_rate_excess
 from washout_ros.core.platform import leg_lengths, PlatformGeometry
@@ -117,7 +117,7 @@ def test_a_failed_solve_falls_back_without_a_jump_and_is_counted(monkeypatch):
     f[:, 0] = 1.5 * np.sin(2 * np.pi * 0.5 * t)
     cue = MpcCueing(WashoutParameters(), MpcParameters(), GEOMETRY)   # no budget: no timing
     ref = MpcCueing(WashoutParameters(), MpcParameters(), GEOMETRY).run(t, f, w)
-    solve = cue._solver.solve
+    solve = cue._qp.solver.solve
     calls = {'n': 0}
 
     class Failed:
@@ -131,7 +131,7 @@ def test_a_failed_solve_falls_back_without_a_jump_and_is_counted(monkeypatch):
         result = solve(raise_error=False)
         return Failed(result) if 50 <= calls['n'] < 60 else result
 
-    monkeypatch.setattr(cue._solver, 'solve', flaky)
+    monkeypatch.setattr(cue._qp.solver, 'solve', flaky)
     out = np.array([cue.step(int(round(s * 1e9)), a, b) for s, a, b in zip(t, f, w)])
     assert cue.fallbacks == {'solver_failed': 10}
     # the pose and its rate stay continuous: no sample moves further than the reference's
@@ -183,3 +183,22 @@ def test_parameters_are_checked():
         MpcParameters(horizon_steps=2.5)
     with pytest.raises(ConfigError, match='rate_margin'):
         MpcParameters(rate_margin=1.0)
+
+
+def test_the_optimal_bound_is_below_the_mpc_and_inside_the_limits():
+    # a 12 s lane change: with the whole motion known, one QP over it; the package's own
+    # perception after the exact limiter rates it, and it beats the MPC that sees 1.5 s ahead
+    config = load_config()
+    series = read_imu(os.path.join(BAGS, 'lane_change'))
+    keep = series.stamp_ns <= series.stamp_ns[0] + 12 * 10**9
+    args = (series.stamp_ns[keep], series.specific_force[keep], series.angular_velocity[keep])
+    bound = simulate(config, *args, method='optimal')
+    preview = simulate(config, *args, method='mpc', preview=True)
+    assert bound.limited_share == 0.0            # the linearisation held: nothing to cut
+    for occupant in bound.fidelity:
+        assert bound.fidelity[occupant].mse_specific_force < \
+            preview.fidelity[occupant].mse_specific_force
+    excess = tilt_rate_excess(bound.washout.pose_rate, args[2])
+    assert excess.max() <= config.washout.tilt_max_rate_rad_s.max()
+    with pytest.raises(ConfigError, match='offline'):
+        make_cueing(config, method='optimal').step(0, (0.0, 0.0, G), (0.0, 0.0, 0.0))

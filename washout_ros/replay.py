@@ -1,12 +1,14 @@
 """``washout_replay``: bag replay evaluation, offline, through the same core as the live graph.
 
 ``washout_replay BAG [--params-file F ...] [--washout-position X Y Z] [--method M [--preview]]
---out DIR [--plots] [--topic vehicle/imu]`` reads the ``sensor_msgs/Imu`` topic of a rosbag2 bag in bulk
-(:func:`washout_ros.bag.read_imu`) and runs :func:`washout_ros.core.chain.simulate` over it:
+--out DIR [--plots] [--topic vehicle/imu]`` reads the ``sensor_msgs/Imu`` topic of a rosbag2
+bag in bulk (:func:`washout_ros.bag.read_imu`) and runs :func:`washout_ros.core.chain.simulate` over it:
 the transfer to the washout position, the cueing method (the parameter files' ``method``, or
-``--method``: ``classical``, or ``mpc``, the model predictive cueing of
+``--method``: ``classical``; ``mpc``, the model predictive cueing of
 :mod:`washout_ros.core.mpc`, which with ``--preview`` sees the bag's own future instead of
-holding the present motion), the actuator limits, each
+holding the present motion; ``optimal``, the bound: one optimisation over the whole bag with
+the MPC's cost and limits, :class:`~washout_ros.core.mpc.OptimalCueing`), the actuator limits,
+each
 occupant's perception in the vehicle and in the simulator, and the fidelity figures. The live
 nodes run the same core objects one sample at a time, so the actuator lengths here equal the
 ``platform/joint_states`` of the live graph fed the same messages (``test/test_replay.py``).
@@ -67,7 +69,7 @@ import numpy as np
 from washout_ros.bag import BagError, read_imu
 from washout_ros.core import config as cfg
 from washout_ros.core.chain import config_from_parameters, simulate
-from washout_ros.core.config import METHODS
+from washout_ros.core.config import OFFLINE_METHODS
 from washout_ros.core.errors import WashoutError
 from washout_ros.core.fidelity import still_perception, warnings_for
 from washout_ros.core.platform import LEG_NAMES
@@ -478,8 +480,10 @@ def _parser():
     parser.add_argument('--washout-position', nargs=3, type=float, metavar=('X', 'Y', 'Z'),
                         help='washout position, m from the CG, vehicle frame (default: the '
                              "parameter file's washout_position)")
-    parser.add_argument('--method', choices=METHODS,
-                        help="cueing method (default: the parameter file's method, classical)")
+    parser.add_argument('--method', choices=OFFLINE_METHODS,
+                        help="cueing method (default: the parameter file's method, classical); "
+                             'optimal: the best any cueing could do with the whole bag known '
+                             "(one QP over the bag, the MPC's cost and limits)")
     parser.add_argument('--preview', action='store_true',
                         help="with --method mpc: the MPC sees the bag's future instead of "
                              'holding the present motion over its horizon')

@@ -15,7 +15,7 @@ import numpy as np
 from washout_ros.core import config as cfg
 from washout_ros.core.errors import ConfigError
 from washout_ros.core.fidelity import actuator_usage, describe, warnings_for
-from washout_ros.core.mpc import MpcCueing, MpcParameters
+from washout_ros.core.mpc import MpcCueing, MpcParameters, OptimalCueing
 from washout_ros.core.perception import Perception
 from washout_ros.core.platform import PlatformGeometry, PoseLimiter
 from washout_ros.core.washout import check_signals, WashoutFilter, WashoutParameters
@@ -167,13 +167,19 @@ class SimulationResult:
 
 def make_cueing(config, washout_position=None, method=None, realtime=False):
     """The cueing method of ``config`` (or ``method``) at ``washout_position``: a
-    :class:`~washout_ros.core.washout.WashoutFilter` or an
-    :class:`~washout_ros.core.mpc.MpcCueing`, one interface (``step``, ``run``, ``reset``,
-    ``washout_position``). ``realtime``: the MPC keeps its solve budget (live nodes)."""
+    :class:`~washout_ros.core.washout.WashoutFilter`, an
+    :class:`~washout_ros.core.mpc.MpcCueing` or (offline only) the
+    :class:`~washout_ros.core.mpc.OptimalCueing` bound; one interface (``step``, ``run``,
+    ``reset``, ``washout_position``). ``realtime``: the MPC keeps its solve budget (live
+    nodes)."""
     method = method or config.method
-    if method not in cfg.METHODS:
-        raise ConfigError(f'method must be one of {", ".join(cfg.METHODS)}, got {method!r}')
+    if method not in cfg.OFFLINE_METHODS:
+        raise ConfigError(f'method must be one of {", ".join(cfg.OFFLINE_METHODS)}, got '
+                          f'{method!r}')
     r = config.washout_position_m if washout_position is None else washout_position
+    if method == 'optimal':
+        return OptimalCueing(config.washout, config.mpc, config.platform, r,
+                             config.platform_centre_m)
     if method == 'mpc':
         return MpcCueing(config.washout, config.mpc, config.platform, r,
                          config.platform_centre_m, realtime=realtime)
@@ -197,7 +203,7 @@ def simulate(config, t, specific_force, angular_velocity, washout_position=None,
         Cueing method, default ``config.method``.
     preview : bool
         The MPC sees the signals' future (the replay's ``--preview``); ignored by the
-        classical filter.
+        classical filter (and implied by ``optimal``).
 
     Returns
     -------

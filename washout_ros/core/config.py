@@ -19,6 +19,7 @@ from washout_ros.core.washout import WashoutParameters
 __all__ = ['load_parameters', 'flatten', 'washout_parameters', 'WASHOUT_PARAMETER_NAMES',
            'washout_position', 'default_config_path', 'platform_geometry', 'occupants',
            'platform_centre', 'PLATFORM_PARAMETER_NAMES', 'MPC_PARAMETER_NAMES', 'METHODS',
+           'OFFLINE_METHODS',
            'mpc_parameters', 'cueing_method']
 
 # ROS parameter name -> WashoutParameters field
@@ -47,6 +48,8 @@ WASHOUT_PARAMETER_NAMES = {
 
 #: Cueing methods of ``washout_filter`` (parameter ``method``); the first is the default.
 METHODS = ('classical', 'mpc')
+#: Methods of the offline tools: also ``optimal``, the bound with the whole motion known.
+OFFLINE_METHODS = METHODS + ('optimal',)
 
 # ROS parameter name -> MpcParameters field
 MPC_PARAMETER_NAMES = {

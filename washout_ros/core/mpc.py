@@ -63,11 +63,14 @@ interpolated to the input rate. Live (``realtime=True``) a solve that fails or o
 ``budget_s`` (OSQP's time limit) falls back for that control period (counted in
 :attr:`MpcCueing.fallbacks`): the platform follows the last plan, which was feasible when it
 was made and stays so (the state evolves exactly as the plan assumed), or, with no plan left,
-brakes to rest. The pose and its rate stay continuous. Across a stamp gap longer than a
-control period (no output in between; the live ``washout_filter`` resets after
-``max_gap_s`` anyway) the platform completes the control period it was in and rests there. (Not the classical filter's
+brakes to rest. The pose and its rate stay continuous. (Not the classical filter's
 accelerations: applied to a state the classical filter did not produce they drift, and they
-know nothing of the constraints.) Offline (replay, the optimiser) the
+know nothing of the constraints.) Before it is applied, the first step of every plan is
+checked with the exact inverse kinematics (the QP saw the limits linearised); a step that
+would leave them counts as ``outside_limits`` and falls back the same way. Across a stamp gap
+longer than a control period (no output in between; the live ``washout_filter`` resets after
+``max_gap_s`` anyway) the platform completes the control period it was in and rests there.
+The reference is clipped to :data:`REFERENCE_LIMITS`. Offline (replay, the optimiser) the
 budget is not applied, so results do not depend on the machine's load.
 """
 
@@ -93,8 +96,8 @@ from washout_ros.core.washout import (
     WashoutOutput,
 )
 
-__all__ = ['MpcParameters', 'MpcCueing', 'PREDICTIONS', 'horizon_steps_s', 'tilt_rate_excess',
-           'REFERENCE_LIMITS']
+__all__ = ['MpcParameters', 'MpcCueing', 'OptimalCueing', 'PREDICTIONS', 'horizon_steps_s',
+           'tilt_rate_excess', 'REFERENCE_LIMITS']
 
 PREDICTIONS = ('constant', 'preview')
 _N_PLATFORM = 12
@@ -313,6 +316,166 @@ class _Model:
         return found
 
 
+class _CueingQP:
+    """The quadratic programme of the module doc over given step lengths, built once.
+
+    Variables: the states at the end of every step, then the inputs of every step. Rows: the
+    dynamics, the linearised actuator lengths and rates, the tilt rates. :meth:`fill` updates
+    the bounds and the Jacobian's values (one linearisation point for every step, or one per
+    step); :meth:`solve` warm-starts from the last solution.
+    """
+
+    def __init__(self, model, steps_s, mpc, geometry, tilt_rate_rp, time_limit=None, eps=1e-3):
+        self.model, self.h, self.mpc, self.geometry = model, np.asarray(steps_s), mpc, geometry
+        self.tilt_rate_rp = np.maximum(0.0, np.asarray(tilt_rate_rp, dtype=float)
+                                       - _TILT_RATE_RESERVE_RAD_S)
+        self.steps = [model.discrete(h) for h in self.h]
+        p, nx, nu = mpc, model.nx, 6
+        n_steps = self.n_steps = len(self.h)
+        n_x_all = n_steps * nx
+        n_z = n_x_all + n_steps * nu
+
+        def xi(k):     # first variable of state x_{k+1}
+            return k * nx
+
+        def ui(k):     # first variable of input u_k
+            return n_x_all + k * nu
+
+        # cost
+        qx = np.zeros((nx, nx))
+        qx[0:6, 0:6] = np.diag(p.weight_position ** 2)
+        qx[6:12, 6:12] = np.diag(p.weight_velocity ** 2)
+        wy = np.concatenate([p.weight_specific_force, p.weight_angular_velocity]) ** 2
+        qx[_N_PLATFORM:, _N_PLATFORM:] = model.cv.T @ np.diag(wy) @ model.cv
+        wu = p.weight_acceleration ** 2
+        wj = p.weight_jerk ** 2
+        px = sp.block_diag([sp.coo_matrix(2.0 * h * qx) for h in self.h])
+        pu = sp.lil_matrix((n_steps * nu, n_steps * nu))
+        for k, h in enumerate(self.h):
+            for i in range(nu):
+                a = k * nu + i
+                pu[a, a] += 2.0 * h * wu[i] + 2.0 * wj[i] / h
+                if k > 0:
+                    b = a - nu
+                    pu[b, b] += 2.0 * wj[i] / h
+                    pu[a, b] -= 2.0 * wj[i] / h
+                    pu[b, a] -= 2.0 * wj[i] / h
+        self.jerk0 = 2.0 * wj / self.h[0]
+        self.P = sp.triu(sp.block_diag([px, pu.tocsc()]).tocsc()).tocsc()
+
+        rows, cols, vals = [], [], []
+
+        def put(r0, c0, block, dense=False):
+            block = np.asarray(block, dtype=float)
+            rr, cc = np.nonzero(np.ones(block.shape, dtype=bool) if dense else block)
+            rows.extend(r0 + rr)
+            cols.extend(c0 + cc)
+            vals.extend(block[rr, cc])
+
+        for k in range(n_steps):
+            a, bu, _ = self.steps[k]
+            r0 = k * nx
+            put(r0, xi(k), np.eye(nx))
+            if k > 0:
+                put(r0, xi(k - 1), -a)
+            put(r0, ui(k), -bu)
+        self.n_dyn = n_steps * nx
+        first_jacobian = len(vals)
+        row = self.n_dyn
+        for k in range(n_steps):          # lengths: J M q_{k+1}
+            put(row, xi(k), np.ones((6, 6)), dense=True)
+            row += 6
+        for k in range(n_steps):          # rates: J M qdot_{k+1}
+            put(row, xi(k) + 6, np.ones((6, 6)), dense=True)
+            row += 6
+        n_jacobian = len(vals) - first_jacobian
+        for k in range(n_steps):          # tilt rates: roll and pitch rate of x_{k+1}
+            put(row, xi(k) + 9, np.eye(2))
+            row += 2
+        m = row
+        # every (row, column) is put once; numbering the entries tells where each lands in
+        # the CSC data, so the Jacobian's values can be updated in place
+        order = sp.csc_matrix((np.arange(1.0, len(vals) + 1), (rows, cols)), shape=(m, n_z))
+        order.sort_indices()
+        entry = order.data.astype(np.int64) - 1
+        self.A = sp.csc_matrix((np.array(vals)[entry], order.indices, order.indptr),
+                               shape=(m, n_z))
+        jacobian = np.nonzero((entry >= first_jacobian)
+                              & (entry < first_jacobian + n_jacobian))[0]
+        self.jac_pos = jacobian[np.argsort(entry[jacobian])]
+        self.ui0 = ui(0)
+        self.lower = np.zeros(m)
+        self.upper = np.zeros(m)
+        self.q = np.zeros(n_z)
+        self.solver = osqp.OSQP()
+        self.solver.setup(self.P, self.q, self.A, self.lower, self.upper, verbose=False,
+                          warm_starting=True, polishing=False, eps_abs=eps, eps_rel=eps,
+                          max_iter=p.max_iter, adaptive_rho=True, check_termination=10,
+                          **({'time_limit': time_limit} if time_limit else {}))
+        self.jac_values = None
+
+    def fill(self, x0, ref, lin_w, offset, to_centre, u_prev):
+        """Bounds and Jacobian for the start state ``x0``, the reference ``ref`` (N, 6), the
+        washout-point pose(s) ``lin_w`` ((6,) or (N, 6)) to linearise about, the offset of W
+        from the centre and the input before the first step (for the jerk term)."""
+        p, nx, g = self.mpc, self.model.nx, self.geometry
+        n = self.n_steps
+        lo, up = self.lower, self.upper
+        for k in range(n):
+            a, _, br = self.steps[k]
+            rhs = br @ ref[k]
+            if k == 0:
+                rhs = rhs + a @ x0
+            lo[k * nx:(k + 1) * nx] = rhs
+            up[k * nx:(k + 1) * nx] = rhs
+        lin = np.atleast_2d(lin_w)
+        q_c = lin.copy()
+        for i in range(q_c.shape[0]):
+            q_c[i, 0:3] -= np.array(rotate_zyx(*lin[i, 3:6], offset)) - offset
+        jac = length_jacobian(g, q_c).reshape(-1, 6, 6) @ to_centre
+        lengths = leg_lengths(g, q_c).reshape(-1, 6)
+        base = np.einsum('kij,kj->ki', jac, lin) - lengths
+        if base.shape[0] == 1:
+            base = np.repeat(base, n, axis=0)
+            jac = np.repeat(jac, n, axis=0)
+        n_l = 6 * n
+        r0 = self.n_dyn
+        lo[r0:r0 + n_l] = (g.min_length_m + p.length_margin_m + base).reshape(-1)
+        up[r0:r0 + n_l] = (g.max_length_m - p.length_margin_m + base).reshape(-1)
+        rate = g.max_rate_m_s * (1.0 - p.rate_margin)
+        lo[r0 + n_l:r0 + 2 * n_l] = -rate
+        up[r0 + n_l:r0 + 2 * n_l] = rate
+        r1 = r0 + 2 * n_l
+        w = ref[:, 3:5]                          # vehicle roll, pitch rates over the steps
+        lo[r1:] = (np.minimum(0.0, w) - self.tilt_rate_rp).reshape(-1)
+        up[r1:] = (np.maximum(0.0, w) + self.tilt_rate_rp).reshape(-1)
+        self.jac_values = np.concatenate([jac.reshape(-1), jac.reshape(-1)])
+        self.q[self.ui0:self.ui0 + 6] = -self.jerk0 * u_prev
+
+    def solve(self):
+        """``(None, result)`` when solved, else ``(reason, result)``: ``'over_budget'`` or
+        ``'solver_failed'``."""
+        self.solver.update(q=self.q, l=self.lower, u=self.upper, Ax=self.jac_values,
+                           Ax_idx=self.jac_pos)
+        result = self.solver.solve(raise_error=False)
+        status = result.info.status_val
+        usable = status in _SOLVED or (
+            status == osqp.SolverStatus.OSQP_MAX_ITER_REACHED and
+            result.info.prim_res < _MAX_ITER_PRIMAL_RESIDUAL)
+        if not usable or not np.all(np.isfinite(result.x)):
+            return ('over_budget' if status == osqp.SolverStatus.OSQP_TIME_LIMIT_REACHED
+                    else 'solver_failed'), result
+        return None, result
+
+    def inputs(self, result):
+        """The inputs of every step, (N, 6)."""
+        return result.x[self.ui0:].reshape(-1, 6)
+
+    def states(self, result):
+        """The states at the end of every step, (N, nx)."""
+        return result.x[:self.ui0].reshape(self.n_steps, -1)
+
+
 class MpcCueing:
     """Streaming and batch model predictive cueing (module doc); the interface of
     :class:`~washout_ros.core.washout.WashoutFilter`, the same output rows.
@@ -340,7 +503,6 @@ class MpcCueing:
         self._model = _Model(self.params.gravity_m_s2)
         self._h = horizon_steps_s(mpc)
         self._edges = np.concatenate([[0.0], np.cumsum(self._h)])
-        self._steps = [self._model.discrete(h) for h in self._h]
         self._setup()
         self.solves = 0
         self.fallbacks = {}
@@ -396,159 +558,26 @@ class MpcCueing:
     # -- the quadratic programme -------------------------------------------------------------
 
     def _setup(self):
-        """Build the QP once; solves only update vectors and the Jacobian's values."""
-        p, mdl = self.mpc, self._model
-        n_steps, nx, nu = p.horizon_steps, mdl.nx, 6
-        self._nxs = n_x_all = n_steps * nx
-        n_z = n_x_all + n_steps * nu
-
-        def xi(k):     # first variable of state x_{k+1}
-            return k * nx
-
-        def ui(k):     # first variable of input u_k
-            return n_x_all + k * nu
-
-        # cost
-        qx = np.zeros((nx, nx))
-        qx[0:6, 0:6] = np.diag(p.weight_position ** 2)
-        qx[6:12, 6:12] = np.diag(p.weight_velocity ** 2)
-        wy = np.concatenate([p.weight_specific_force, p.weight_angular_velocity]) ** 2
-        qx[_N_PLATFORM:, _N_PLATFORM:] = mdl.cv.T @ np.diag(wy) @ mdl.cv
-        wu = p.weight_acceleration ** 2
-        wj = p.weight_jerk ** 2
-        blocks = []
-        for k, h in enumerate(self._h):
-            blocks.append(sp.coo_matrix(2.0 * h * qx))
-        px = sp.block_diag(blocks)
-        pu = np.zeros((n_steps * nu, n_steps * nu))
-        for k, h in enumerate(self._h):
-            s = slice(k * nu, (k + 1) * nu)
-            pu[s, s] += 2.0 * h * np.diag(wu) + 2.0 * np.diag(wj) / h
-            if k > 0:
-                r = slice((k - 1) * nu, k * nu)
-                pu[r, r] += 2.0 * np.diag(wj) / h
-                pu[s, r] -= 2.0 * np.diag(wj) / h
-                pu[r, s] -= 2.0 * np.diag(wj) / h
-        self._jerk0 = 2.0 * wj / self._h[0]
-        pmat = sp.block_diag([px, sp.csc_matrix(pu)]).tocsc()
-        self._P = sp.triu(pmat).tocsc()
-
-        # constraints: dynamics, lengths, rates, tilt rates
-        rows, cols, vals = [], [], []
-
-        def put(r0, c0, block, dense=False):
-            block = np.asarray(block, dtype=float)
-            rr, cc = np.nonzero(np.ones(block.shape, dtype=bool) if dense else block)
-            rows.extend(r0 + rr)
-            cols.extend(c0 + cc)
-            vals.extend(block[rr, cc])
-
-        for k in range(n_steps):
-            a, bu, _ = self._steps[k]
-            r0 = k * nx
-            put(r0, xi(k), np.eye(nx))
-            if k > 0:
-                put(r0, xi(k - 1), -a)
-            put(r0, ui(k), -bu)
-        n_dyn = n_steps * nx
-        first_jacobian = len(vals)
-        row = n_dyn
-        for k in range(n_steps):          # lengths: J M q_{k+1}
-            put(row, xi(k), np.ones((6, 6)), dense=True)
-            row += 6
-        for k in range(n_steps):          # rates: J M qdot_{k+1}
-            put(row, xi(k) + 6, np.ones((6, 6)), dense=True)
-            row += 6
-        n_jacobian = len(vals) - first_jacobian
-        for k in range(n_steps):          # tilt rates: roll and pitch rate of x_{k+1}
-            put(row, xi(k) + 9, np.eye(2))
-            row += 2
-        m = row
-        # every (row, column) is put once; numbering the entries tells where each lands in
-        # the CSC data, so the Jacobian's values can be updated in place
-        order = sp.csc_matrix((np.arange(1.0, len(vals) + 1), (rows, cols)), shape=(m, n_z))
-        order.sort_indices()
-        entry = order.data.astype(np.int64) - 1
-        a_mat = sp.csc_matrix((np.array(vals)[entry], order.indices, order.indptr),
-                              shape=(m, n_z))
-        jacobian = np.nonzero((entry >= first_jacobian)
-                              & (entry < first_jacobian + n_jacobian))[0]
-        self._jac_pos = jacobian[np.argsort(entry[jacobian])]
-        self._A = a_mat
-        self._n_dyn = n_dyn
-        self._m = m
-        self._nz = n_z
-        self._ui0 = ui(0)
-        self._lower = np.zeros(m)
-        self._upper = np.zeros(m)
-        self._q = np.zeros(n_z)
-        self._solver = osqp.OSQP()
-        self._solver.setup(self._P, self._q, self._A, self._lower, self._upper, verbose=False,
-                           warm_starting=True, polishing=False, eps_abs=1e-3, eps_rel=1e-3,
-                           max_iter=p.max_iter, adaptive_rho=True, check_termination=10,
-                           **({'time_limit': p.budget_s} if self.realtime and p.budget_s > 0
-                              else {}))
-
-    def _bounds(self, x0, ref):
-        """Fill the bounds for the present state ``x0`` and reference ``ref`` (N, 6)."""
-        p, mdl = self.mpc, self._model
-        nx = mdl.nx
-        lo, up = self._lower, self._upper
-        for k in range(p.horizon_steps):
-            a, _, br = self._steps[k]
-            rhs = br @ ref[k]
-            if k == 0:
-                rhs = rhs + a @ x0
-            lo[k * nx:(k + 1) * nx] = rhs
-            up[k * nx:(k + 1) * nx] = rhs
-        q_w = x0[0:6]
-        q_c = q_w.copy()
-        q_c[0:3] -= np.array(rotate_zyx(q_w[3], q_w[4], q_w[5], self._offset)) - self._offset
-        jac = length_jacobian(self.geometry, q_c) @ self._to_centre
-        lengths = leg_lengths(self.geometry, q_c)
-        g = self.geometry
-        base = jac @ q_w - lengths
-        n_l = 6 * p.horizon_steps
-        r0 = self._n_dyn
-        lo[r0:r0 + n_l] = np.tile(g.min_length_m + p.length_margin_m + base, p.horizon_steps)
-        up[r0:r0 + n_l] = np.tile(g.max_length_m - p.length_margin_m + base, p.horizon_steps)
-        rate = g.max_rate_m_s * (1.0 - p.rate_margin)
-        lo[r0 + n_l:r0 + 2 * n_l] = -rate
-        up[r0 + n_l:r0 + 2 * n_l] = rate
-        r1 = r0 + 2 * n_l
-        th = self.params.tilt_max_rate_rad_s     # (pitch, roll)
-        w = ref[:, 3:5]                          # vehicle roll, pitch rates over the horizon
-        th_rp = np.maximum(0.0, np.array([th[1], th[0]]) - _TILT_RATE_RESERVE_RAD_S)
-        lo[r1:] = (np.minimum(0.0, w) - th_rp).reshape(-1)
-        up[r1:] = (np.maximum(0.0, w) + th_rp).reshape(-1)
-        return np.tile(jac.reshape(-1), 2 * p.horizon_steps)
+        """The QP of the horizon; solves only update vectors and the Jacobian's values."""
+        p = self.mpc
+        th = self.params.tilt_max_rate_rad_s
+        self._qp = _CueingQP(self._model, self._h, p, self.geometry, (th[1], th[0]),
+                             p.budget_s if self.realtime and p.budget_s > 0 else None)
 
     def _solve(self, x0, ref):
         """Solve for the present state; True with the new plan in ``_plan``, False (counted in
         :attr:`fallbacks`) when the solve failed or overran its budget."""
-        values = self._bounds(x0, ref)
-        self._q[self._ui0:self._ui0 + 6] = -self._jerk0 * self._u
-        data = self._A.data
-        data[self._jac_pos] = values
         started = time.perf_counter()
-        self._solver.update(q=self._q, l=self._lower, u=self._upper, Ax=data[self._jac_pos],
-                            Ax_idx=self._jac_pos)
-        result = self._solver.solve(raise_error=False)
+        self._qp.fill(x0, ref, x0[0:6], self._offset, self._to_centre, self._u)
+        status, result = self._qp.solve()
         elapsed = time.perf_counter() - started
         self.solves += 1
         if self.solve_times_s is not None:
             self.solve_times_s.append(elapsed)
-        status = result.info.status_val
-        u = result.x[self._ui0:]
-        usable = status in _SOLVED or (
-            status == osqp.SolverStatus.OSQP_MAX_ITER_REACHED and
-            result.info.prim_res < _MAX_ITER_PRIMAL_RESIDUAL)
-        if not usable or not np.all(np.isfinite(u)):
-            reason = 'over_budget' if status == osqp.SolverStatus.OSQP_TIME_LIMIT_REACHED \
-                else 'solver_failed'
-            self.fallbacks[reason] = self.fallbacks.get(reason, 0) + 1
+        if status is not None:
+            self.fallbacks[status] = self.fallbacks.get(status, 0) + 1
             return False
-        plan = u.reshape(-1, 6)
+        plan = self._qp.inputs(result)
         if not self._exactly_inside(x0, plan[0]):
             self.fallbacks['outside_limits'] = self.fallbacks.get('outside_limits', 0) + 1
             return False
@@ -715,3 +744,125 @@ class MpcCueing:
             return np.diff(cum, axis=0) / self._h[:, None]
 
         return look
+
+
+class OptimalCueing:
+    """The best any cueing could do on this platform for a motion known in full
+    (``method: optimal``, offline only: ``washout_replay --method optimal``).
+
+    One QP over the whole motion on a grid of ``mpc.control_period_s``: the MPC's model, cost
+    (weights of ``mpc``), perception thresholds (the tilt-rate bounds) and actuator limits, with
+    the whole future known and no horizon. The actuator constraints are linearised about the
+    platform at neutral, then re-linearised ``relinearisations`` times about the previous
+    solution's own poses (one Jacobian per step). The result runs through the same limiter,
+    perception and fidelity as every method (:func:`~washout_ros.core.chain.simulate`), which
+    checks it with the exact inverse kinematics: the limited share says whether the
+    linearisation held. Its perceived error is the lower bound that the MPC and the classical
+    filter are compared with (within the cost's weights: it minimises the same cost as the MPC,
+    not the MSE alone). The interface of :class:`MpcCueing` for ``run``; it cannot ``step``.
+    """
+
+    #: OSQP for the one large solve: tighter and longer than the live MPC's
+    EPS = 1e-4
+    MAX_ITER = 20000
+
+    def __init__(self, params, mpc, geometry, washout_position=(0.0, 0.0, 0.0),
+                 platform_centre=None, relinearisations=2):
+        self.mpc = mpc
+        self.geometry = geometry
+        self.relinearisations = int(relinearisations)
+        self._probe = WashoutFilter(params, washout_position, platform_centre)
+        self.params = self._probe.params
+        self._model = _Model(self.params.gravity_m_s2)
+        self.fallbacks = {}
+        self.iterations = []
+
+    @property
+    def washout_position(self):
+        return self._probe.washout_position
+
+    @washout_position.setter
+    def washout_position(self, value):
+        self._probe.washout_position = value
+
+    @property
+    def platform_centre(self):
+        return self._probe.platform_centre
+
+    @property
+    def primed(self):
+        return False
+
+    def reset(self):
+        self._probe.reset()
+
+    def step(self, stamp_ns, specific_force, angular_velocity):
+        raise ConfigError('method optimal needs the whole motion in advance: it runs offline '
+                          'only (washout_replay --method optimal); use classical or mpc live')
+
+    def run(self, t, specific_force, angular_velocity, preview=True):
+        """The optimal platform motion for the whole block; WashoutOutput at its samples."""
+        stamps, f, w = check_signals(t, specific_force, angular_velocity, min_samples=2)
+        self._probe.reset()
+        probe = self._probe.run(stamps, f, w)
+        ref_samples = _clip_reference(np.concatenate(
+            [probe.specific_force_at_washout - (0.0, 0.0, self.params.gravity_m_s2), w],
+            axis=1))
+        ts = (stamps - stamps[0]) * 1e-9
+        period = self.mpc.control_period_s
+        n = max(1, int(math.ceil(ts[-1] / period - 1e-9)))
+        edges = np.arange(n + 1) * period
+        ref = _interval_means(ts, ref_samples, edges)
+        d = self._probe.washout_position - self._probe.platform_centre \
+            if self.params.pivot_mode == 'washout_point' else np.zeros(3)
+        to_centre = np.eye(6)
+        to_centre[0:3, 3:6] = np.array([[0.0, -d[2], d[1]], [d[2], 0.0, -d[0]],
+                                        [-d[1], d[0], 0.0]])
+        th = self.params.tilt_max_rate_rad_s
+        qp = _CueingQP(self._model, np.diff(edges), self.mpc.replace(max_iter=self.MAX_ITER),
+                       self.geometry, (th[1], th[0]), eps=self.EPS)
+        x0 = np.zeros(self._model.nx)
+        lin = np.zeros(6)
+        for _ in range(1 + self.relinearisations):
+            qp.fill(x0, ref, lin, d, to_centre, np.zeros(6))
+            status, result = qp.solve()
+            self.iterations.append(int(result.info.iter))
+            if status is not None:
+                self.fallbacks[status] = self.fallbacks.get(status, 0) + 1
+                if _ == 0:
+                    raise InputError(f'the optimal cueing QP was not solved '
+                                     f'({result.info.status}); the motion may be too long or '
+                                     'too wild for one QP')
+                break
+            states = qp.states(result)
+            inputs = qp.inputs(result)
+            lin = states[:, 0:6]
+        # the platform between grid points, exactly along the piecewise-constant input
+        start = np.vstack([x0[None, :_N_PLATFORM], states[:-1, :_N_PLATFORM]])
+        k = np.minimum(np.searchsorted(edges, ts, side='right') - 1, n - 1)
+        tau = (ts - edges[k])[:, None]
+        u = inputs[k]
+        out = np.empty((stamps.size, N_OUT))
+        out[:, 0:6] = start[k, 0:6] + start[k, 6:12] * tau + 0.5 * u * tau * tau
+        out[:, 6:12] = start[k, 6:12] + u * tau
+        for row in out:
+            centre_from_washout_point(row, d)
+        out[:, 12:15] = u[:, 0:3]
+        out[:, 15:18] = probe.specific_force_at_washout
+        out[:, 18:21] = probe.angular_acceleration
+        out[:, 21] = out[:, 3]
+        out[:, 22] = out[:, 4]
+        return WashoutOutput.from_block(out)
+
+
+def _interval_means(t, samples, edges):
+    """Means of a signal held from each sample to the next over the intervals ``edges``."""
+    span = np.diff(t, append=t[-1] + (t[-1] - t[-2]))
+    integral = np.concatenate([np.zeros((1, samples.shape[1])),
+                               np.cumsum(samples * span[:, None], axis=0)])
+    ends = np.concatenate([t, [t[-1] + span[-1]]])
+    inside = np.minimum(edges, ends[-1])
+    cum = np.stack([np.interp(inside, ends, integral[:, i]) for i in range(samples.shape[1])],
+                   axis=1)
+    cum += np.maximum(0.0, edges - ends[-1])[:, None] * samples[-1][None, :]
+    return np.diff(cum, axis=0) / np.diff(edges)[:, None]

@@ -459,7 +459,7 @@ _MPC_DOC = {
     'mpc.prediction_cutoff_hz': ('the constant prediction holds the vehicle motion below this '
                                  'frequency; what lies above fades with its time constant, Hz',
                                  0.01, 100.0),
-    'mpc.prediction_decay_s': ('time constant of the held motion\'s decay over the horizon, s '
+    'mpc.prediction_decay_s': ("time constant of the held motion's decay over the horizon, s "
                                '(0: held)', 0.0, 100.0),
     'mpc.budget_s': ('time budget of one solve; a solve past it falls back (counted on '
                      'diagnostics), s (0: none)', 0.0, 1.0),

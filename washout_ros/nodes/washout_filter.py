@@ -70,10 +70,10 @@ from sensor_msgs.msg import Imu
 
 from washout_ros import conversions as cv
 from washout_ros.core import config as cfg
-from washout_ros.core.errors import WashoutError
-from washout_ros.core.safety import DEFAULT_MAX_GAP_S
 from washout_ros.core.chain import make_cueing, SimulatorConfig
+from washout_ros.core.errors import WashoutError
 from washout_ros.core.mpc import MpcCueing
+from washout_ros.core.safety import DEFAULT_MAX_GAP_S
 from washout_ros.nodes.common import (
     ConfigConsensus,
     cueing_specs,
@@ -82,12 +82,12 @@ from washout_ros.nodes.common import (
     LOW_RATE_QOS,
     nice_spec,
     node_factory,
+    platform_specs,
     run,
     SENSOR_QOS,
     Spec,
     STREAM_QOS,
     Throttle,
-    platform_specs,
     validator,
     values,
     washout_specs,
