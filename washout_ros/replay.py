@@ -3,8 +3,8 @@
 ``washout_replay BAG [--params-file F ...] [--washout-position X Y Z] [--method M [--preview]]
 --out DIR [--plots] [--topic vehicle/imu]`` reads the ``sensor_msgs/Imu`` topic of a rosbag2
 bag in bulk (:func:`washout_ros.bag.read_imu`) and runs
-:func:`washout_ros.core.chain.simulate` over it: the transfer to the washout position, the cueing method (the parameter files' ``method``, or
-``--method``: ``classical``; ``mpc``, the model predictive cueing of
+:func:`washout_ros.core.chain.simulate` over it: the transfer to the washout position, the
+cueing method (the parameter files' ``method``, or ``--method``: ``classical``; ``mpc``, the model predictive cueing of
 :mod:`washout_ros.core.mpc`, which with ``--preview`` sees the bag's own future instead of
 holding the present motion; ``optimal``, the bound: one optimisation over the whole bag with
 the MPC's cost and limits, :class:`~washout_ros.core.mpc.OptimalCueing`), the actuator limits,
