@@ -4,14 +4,16 @@
 --out DIR [--plots] [--topic vehicle/imu]`` reads the ``sensor_msgs/Imu`` topic of a rosbag2
 bag in bulk (:func:`washout_ros.bag.read_imu`) and runs
 :func:`washout_ros.core.chain.simulate` over it: the transfer to the washout position, the
-cueing method (the parameter files' ``method``, or ``--method``: ``classical``; ``mpc``, the model predictive cueing of
-:mod:`washout_ros.core.mpc`, which with ``--preview`` sees the bag's own future instead of
-holding the present motion; ``optimal``, the bound: one optimisation over the whole bag with
-the MPC's cost and limits, :class:`~washout_ros.core.mpc.OptimalCueing`), the actuator limits,
-each
-occupant's perception in the vehicle and in the simulator, and the fidelity figures. The live
-nodes run the same core objects one sample at a time, so the actuator lengths here equal the
-``platform/joint_states`` of the live graph fed the same messages (``test/test_replay.py``).
+cueing method, the actuator limits, each occupant's perception in the vehicle and in the
+simulator, and the fidelity figures. The live nodes run the same core objects one sample at a
+time, so the actuator lengths here equal the ``platform/joint_states`` of the live graph fed
+the same messages (``test/test_replay.py``).
+
+The cueing method is the parameter files' ``method`` or ``--method``: ``classical`` (the
+washout filter); ``mpc``, the model predictive cueing of :mod:`washout_ros.core.mpc`, which
+with ``--preview`` sees the bag's own future instead of holding the present motion over its
+horizon; ``optimal``, the bound: one optimisation over the whole bag with the MPC's cost,
+thresholds and limits (:class:`~washout_ros.core.mpc.OptimalCueing`).
 
 Every interval comes from ``header.stamp``, as in the live nodes; the log times are not used.
 
