@@ -54,6 +54,7 @@
       limit_rad_s: [0.5619, 0.5387, 0.02]  # soft input limit L tanh(u/L) (0: none)
     transfer:
       angular_acceleration_cutoff_hz: 20.0  # band-limited derivative of the gyro (eq. 5)
+    method: classical           # or mpc; the mpc.* values are the code's defaults (washout.yaml)
 
     cabin:
       platform_centre_m: [0.8, 0.0, 0.0]

@@ -52,6 +52,31 @@
     transfer:
       angular_acceleration_cutoff_hz: 20.0  # band-limited derivative of the gyro (eq. 5)
 
+    # Cueing method of washout_filter: classical (the filter above) or mpc (model predictive
+    # cueing, washout_ros/core/mpc.py; README, "Model predictive cueing"). The MPC takes the
+    # tilt rate limits above as its perception thresholds. Its values below are the code's
+    # defaults, tuned for this platform on the same tuning set with the constant prediction.
+    method: classical
+    mpc:
+      control_period_s: 0.02               # a solve every 20 ms; the output follows every sample
+      horizon_s: 1.2
+      horizon_steps: 20                    # 5 of 20 ms, then 15 sharing the rest
+      fine_steps: 5
+      weight:                              # on the perceived error, and the pull home
+        specific_force: [1.0, 1.0, 1.0]    # per m/s^2
+        angular_velocity: [10.0, 10.0, 10.0]   # per rad/s
+        position: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]   # per m, rad
+        velocity: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]   # per m/s, rad/s
+        acceleration: [0.05, 0.05, 0.05, 0.05, 0.05, 0.05]
+        jerk: [0.01, 0.01, 0.01, 0.01, 0.01, 0.01]
+      terminal_weight: 1.0                 # cost-to-go of where the horizon ends
+      prediction_cutoff_hz: 0.5            # held: the motion below 0.5 Hz ...
+      prediction_decay_s: 0.5              # ... fading over 0.5 s
+      budget_s: 0.005                      # a live solve past 5 ms falls back (diagnostics)
+      length_margin_m: 0.005
+      rate_margin: 0.1
+      max_iter: 1000
+
     # The Stewart platform: PlatformGeometry.from_radii (semi-regular hexagon, leg_1..leg_6
     # counter-clockwise from -x/2 spacing; see washout_ros/core/platform.py). A mid-size
     # six-actuator simulator: 0.45 m stroke, neutral at mid-stroke (1.325 m), 0.5 m/s.

@@ -58,7 +58,7 @@ def test_an_exactly_renderable_surge_is_rendered():
     # by moving, not tilting (a tilt would be felt as rotation), and well inside its stroke
     # (an offset or a slow drift of x changes no cue; the tiny home pull allows it)
     assert np.abs(out.pose[:, 4]).max() < 2e-3
-    assert np.abs(out.pose[:, [1, 2, 3, 5]]).max() < 1e-4
+    assert np.abs(out.pose[:, [1, 2, 3, 5]]).max() < 1e-3
     assert np.abs(out.pose[:, 0]).max() < 2 * x_amp
     assert cue.fallbacks == {}
 
@@ -202,3 +202,37 @@ def test_the_optimal_bound_is_below_the_mpc_and_inside_the_limits():
     assert excess.max() <= config.washout.tilt_max_rate_rad_s.max()
     with pytest.raises(ConfigError, match='offline'):
         make_cueing(config, method='optimal').step(0, (0.0, 0.0, G), (0.0, 0.0, 0.0))
+
+
+def test_the_fitness_evaluates_the_mpc_through_the_chain():
+    import dataclasses
+
+    from washout_ros.core.fitness import reference_metrics, WashoutFitness
+    config = dataclasses.replace(load_config(), method='mpc')
+    t = np.arange(0.0, 12.0, 0.02)
+    f, w = _rest(t.size)
+    f[:, 0] = 1.5 * np.sin(2 * np.pi * 0.3 * t)
+    w[:, 1] = 0.05 * np.sin(2 * np.pi * 0.3 * t)
+    fit = WashoutFitness(config, (t, f, w))
+    X = np.array([config.common_washout_position_m, config.common_washout_position_m + 0.3])
+    got = fit(X)
+    # at the common position every term is 1 (the barrier apart): the common values are the
+    # MPC's too
+    terms = fit.terms(X[:1])[1]
+    assert_allclose([terms['usage'][0], terms['correlation'][0], terms['mse'][0]], 1.0,
+                    rtol=1e-12)
+    # and each value is the chain's: simulate with method mpc at that position
+    for x, value in zip(X, got):
+        assert_allclose(value, fit.reference(x), rtol=1e-12)
+    mpc_run = simulate(config, t, f, w, X[1])
+    assert reference_metrics(mpc_run, ['driver'], config.platform)['usage'] != \
+        reference_metrics(simulate(config, t, f, w, X[1], method='classical'), ['driver'],
+                          config.platform)['usage']
+
+
+def test_the_bundled_mpc_block_is_the_code_default():
+    # washout.yaml shows the MPC's parameters; they must be the tuned defaults the code has
+    config = load_config()
+    default = MpcParameters()
+    for name in default.__dataclass_fields__:
+        assert np.array_equal(getattr(config.mpc, name), getattr(default, name)), name

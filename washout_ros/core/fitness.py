@@ -45,6 +45,13 @@ the ``M`` term; their barrier is ``H_p = 1 / s_p - 1 / (1 - q_p)`` with
 Several trajectories (bags, scenarios): each is normalised by its own common-position values and
 ``F`` is their sum (``aggregate='sum'``) or worst case (``'worst'``).
 
+Cueing methods
+--------------
+With ``config.method`` ``'classical'`` the fitness runs the swarm kernel below. With ``'mpc'``
+it runs the whole chain (:func:`~washout_ros.core.chain.simulate`, the model predictive
+cueing) once per position: the same terms, about a thousand times slower (seconds per position
+on a 20 s bag), so an optimiser run over it takes minutes to hours.
+
 Speed
 -----
 The vehicle side (each occupant's perception in the vehicle) and the common-position reference
@@ -943,6 +950,10 @@ class WashoutFitness:
                              f'samples over {duration:.3g} s; give at least 10 samples and '
                              f'{need:.3g} s (the slowest washout time constant)')
         ref = simulate(self.config, stamps, f, w, self.common_position_m)
+        if self.config.method != 'classical':
+            # the swarm kernel mirrors the classical filter; other methods run the chain
+            return _Trajectory(stamps, f, w, ref, None,
+                               reference_metrics(ref, self.names, self.config.platform))
         dt_ns = block_intervals(stamps, None)
         dt_s = dt_ns * 1e-9
         # Linear washout responses at r = 0 and per unit of r (eq. 5 and eqs. 1-4 are linear):
@@ -1041,12 +1052,26 @@ class WashoutFitness:
         """
         X, _ = self._check_positions(X)
         tr = self.trajectories[trajectory]
+        if tr.arrays is None:
+            return self._chain_metrics(X, tr)
         out = np.empty((X.shape[0], 13 + _N_HEAD * len(self.names)))
         _swarm(numba.get_num_threads(), X, self.common_position_m, *tr.arrays, out)
         raw = {'usage': out[:, 0], 'margins': out[:, 1:13]}
         for h, nm in enumerate(self.names):
             o = 13 + _N_HEAD * h
             raw[nm] = {'mse_f': out[:, o], 'mse_w': out[:, o + 1], 'corr_f': out[:, o + 2]}
+        return raw
+
+    def _chain_metrics(self, X, tr):
+        """Raw metrics by one :func:`~washout_ros.core.chain.simulate` per position: the path
+        of the cueing methods the swarm kernel does not mirror (``method: mpc``; slow)."""
+        each = [reference_metrics(simulate(self.config, tr.stamps, tr.f, tr.w, x), self.names,
+                                  self.config.platform) for x in X]
+        raw = {'usage': np.array([e['usage'] for e in each]),
+               'margins': np.array([e['margins'] for e in each])}
+        for nm in self.names:
+            raw[nm] = {k: np.array([e[nm][k] for e in each]) for k in ('mse_f', 'mse_w',
+                                                                       'corr_f')}
         return raw
 
     def terms(self, X, trajectory=0):

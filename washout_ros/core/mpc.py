@@ -116,6 +116,11 @@ def _vec(*values):
 class MpcParameters:
     """Parameters of the model predictive cueing (module doc).
 
+    Defaults: tuned by hand and grid search for the default platform on the tuning set (fig6
+    and ``scenarios.REALISTIC``, one-occupant cabin, constant prediction) to the lowest worst
+    ratio of the driver's perceived specific-force MSE to the shipped classical default's,
+    with no fallbacks and the limits cutting nothing; README, "Model predictive cueing".
+
     Attributes
     ----------
     control_period_s : time between solves, s
@@ -130,6 +135,9 @@ class MpcParameters:
     weight_jerk : (6,) on the change of the input, per m/s^3 and rad/s^3
     prediction_cutoff_hz : the constant prediction holds the motion below this frequency
     prediction_decay_s : time constant of the held motion's decay, s (0: held)
+    terminal_weight : scale of the terminal cost on the platform's state at the end of the
+        horizon: the cost-to-go (LQR, Riccati) of bringing the platform home under the home
+        pull and input weights, so that a plan pays for the excursion it leaves (0: none)
     budget_s : time budget of one live solve, s (OSQP's time limit)
     length_margin_m : actuator length margin inside the stroke, m
     rate_margin : fraction of the actuator rate limit kept in reserve
@@ -137,21 +145,22 @@ class MpcParameters:
     """
 
     control_period_s: float = 0.02
-    horizon_s: float = 1.5
+    horizon_s: float = 1.2
     horizon_steps: int = 20
     fine_steps: int = 5
     weight_specific_force: np.ndarray = _vec(1.0, 1.0, 1.0)
-    weight_angular_velocity: np.ndarray = _vec(3.0, 3.0, 3.0)
+    weight_angular_velocity: np.ndarray = _vec(10.0, 10.0, 10.0)
     weight_position: np.ndarray = _vec(1.0, 1.0, 1.0, 1.0, 1.0, 1.0)
-    weight_velocity: np.ndarray = _vec(0.3, 0.3, 0.3, 0.3, 0.3, 0.3)
+    weight_velocity: np.ndarray = _vec(1.0, 1.0, 1.0, 1.0, 1.0, 1.0)
     weight_acceleration: np.ndarray = _vec(0.05, 0.05, 0.05, 0.05, 0.05, 0.05)
     weight_jerk: np.ndarray = _vec(0.01, 0.01, 0.01, 0.01, 0.01, 0.01)
     prediction_cutoff_hz: float = 0.5
-    prediction_decay_s: float = 0.0
+    prediction_decay_s: float = 0.5
+    terminal_weight: float = 1.0
     budget_s: float = 0.005
     length_margin_m: float = 0.005
     rate_margin: float = 0.1
-    max_iter: int = 400
+    max_iter: int = 1000
 
     _SIZES = {'weight_specific_force': 3, 'weight_angular_velocity': 3, 'weight_position': 6,
               'weight_velocity': 6, 'weight_acceleration': 6, 'weight_jerk': 6}
@@ -181,7 +190,8 @@ class MpcParameters:
             if integer and number != value:
                 raise ConfigError(f'{f.name} must be a whole number, got {value!r}')
             if not math.isfinite(number) or number < 0 or (
-                    number == 0 and f.name not in ('prediction_decay_s', 'budget_s',
+                    number == 0 and f.name not in ('prediction_decay_s', 'terminal_weight',
+                                                    'budget_s',
                                                     'length_margin_m', 'rate_margin',
                                                     'fine_steps')):
                 raise ConfigError(f'{f.name} must be a positive finite number, got {value!r}')
@@ -316,6 +326,21 @@ class _Model:
         return found
 
 
+def _cost_to_go(step, h, qx, wu, wj):
+    """``P`` of the cost-to-go ``x' P x`` of the state at the end of the horizon: the
+    unconstrained LQR (Riccati) of the last step's model with the horizon's stage cost and a
+    zero reference (the motion over; the jerk weight taken as an input weight). It prices
+    both the platform's excursion and the perceived error still in the vestibular states."""
+    a, bu, _ = step
+    r = np.diag(h * wu + wj / h + 1e-9)
+    try:
+        sol = scipy.linalg.solve_discrete_are(a, bu, h * qx + 1e-12 * np.eye(qx.shape[0]), r)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise ConfigError(f'the MPC terminal cost has no solution ({exc}); give every axis a '
+                          'weight_position and a weight_velocity') from None
+    return 0.5 * (sol + sol.T)
+
+
 class _CueingQP:
     """The quadratic programme of the module doc over given step lengths, built once.
 
@@ -349,7 +374,11 @@ class _CueingQP:
         qx[_N_PLATFORM:, _N_PLATFORM:] = model.cv.T @ np.diag(wy) @ model.cv
         wu = p.weight_acceleration ** 2
         wj = p.weight_jerk ** 2
-        px = sp.block_diag([sp.coo_matrix(2.0 * h * qx) for h in self.h])
+        blocks = [2.0 * h * qx for h in self.h]
+        if p.terminal_weight > 0:
+            blocks[-1] = blocks[-1] + 2.0 * p.terminal_weight * _cost_to_go(
+                self.steps[-1], self.h[-1], qx, wu, wj)
+        px = sp.block_diag([sp.coo_matrix(b) for b in blocks])
         pu = sp.lil_matrix((n_steps * nu, n_steps * nu))
         for k, h in enumerate(self.h):
             for i in range(nu):
