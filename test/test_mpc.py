@@ -26,7 +26,7 @@ from washout_ros.core.chain import load_config, make_cueing, simulate
 from washout_ros.core.errors import ConfigError, InputError
 from washout_ros.core.mpc import horizon_steps_s, MpcCueing, MpcParameters, tilt_rate_excess
 from washout_ros.core.platform import leg_lengths, PlatformGeometry
-from washout_ros.core.washout import STANDARD_GRAVITY, WashoutParameters
+from washout_ros.core.washout import STANDARD_GRAVITY, WashoutFilter, WashoutParameters
 
 G = STANDARD_GRAVITY
 BAGS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), 'bags')
@@ -46,7 +46,7 @@ def test_an_exactly_renderable_surge_is_rendered():
     f, w = _rest(t.size)
     f[:, 0] = x_amp * (2 * np.pi * freq) ** 2 / 2 * np.cos(wt)
     mpc = MpcParameters(weight_position=1e-3, weight_velocity=1e-3, weight_acceleration=1e-3,
-                        weight_jerk=1e-4, horizon_s=3.0)
+                        weight_jerk=1e-4, horizon_s=3.0, split_hz=0.0)   # the MPC alone
     cue = MpcCueing(WashoutParameters(), mpc, GEOMETRY)
     out = cue.run(t, f, w, preview=True)
     # after the first second (the vestibular model's and the input's start-up), the
@@ -90,8 +90,10 @@ _gap_ns = st.one_of(st.sampled_from([10_000_000, 10_000_000, 0, 30 * 10**9]),
 @given(st.lists(st.tuples(_gap_ns, st.lists(_signal, min_size=6, max_size=6)),
                 min_size=1, max_size=60))
 def test_the_commanded_pose_stays_inside_the_limits_whatever_it_is_fed(samples):
-    cue = MpcCueing(WashoutParameters(), MpcParameters(), GEOMETRY, (0.3, 0.0, -0.4),
-                    (0.0, 0.0, 0.0))
+    # the MPC alone (split_hz 0): the classical filter's part above a split is not under the
+    # MPC's constraints (the limiter after it is)
+    cue = MpcCueing(WashoutParameters(), MpcParameters(split_hz=0.0), GEOMETRY,
+                    (0.3, 0.0, -0.4), (0.0, 0.0, 0.0))
     stamp = 10**12
     last = None
     for gap_ns, v in samples:
@@ -236,3 +238,38 @@ def test_the_bundled_mpc_block_is_the_code_default():
     default = MpcParameters()
     for name in default.__dataclass_fields__:
         assert np.array_equal(getattr(config.mpc, name), getattr(default, name)), name
+
+
+def test_the_split_hands_the_motion_above_it_to_the_classical_filter():
+    from washout_ros.core.lti import ContinuousSystem
+    from washout_ros.core.mpc import split_system
+    # the two halves sum to one at every frequency (what the MPC leaves, the classical renders)
+    system = split_system(1.0)
+    for freq in (0.01, 0.3, 1.0, 3.0, 30.0):
+        s0 = 2j * np.pi * freq
+        h = system.C @ np.linalg.solve(s0 * np.eye(system.n_states) - system.A, system.B) + \
+            system.D
+        assert abs(h[0, 0] + h[6, 6] - 1.0) < 1e-12
+    assert isinstance(system, ContinuousSystem)
+    # road noise alone (4 Hz heave): with the split the platform's 4 Hz heave is nearer the
+    # classical filter's, which renders it without a control period's hold, than the MPC's
+    # alone (the low-pass still lets 37 % of it through to the MPC)
+    t = np.arange(0.0, 6.0, 0.01)
+    f, w = _rest(t.size)
+    f[:, 2] += 0.5 * np.sin(2 * np.pi * 4.0 * t)
+    params = WashoutParameters()
+    out = MpcCueing(params, MpcParameters(split_hz=1.0), GEOMETRY).run(t, f, w)
+    alone = MpcCueing(params, MpcParameters(split_hz=0.0), GEOMETRY).run(t, f, w)
+    classical = WashoutFilter(params).run(t, f, w)
+    keep = t > 2.0
+    basis = np.column_stack([np.sin(2 * np.pi * 4.0 * t[keep]), np.cos(2 * np.pi * 4.0 * t[keep]),
+                             np.ones(keep.sum()), t[keep]])
+
+    def at_4hz(z):
+        c = np.linalg.lstsq(basis, z[keep], rcond=None)[0]
+        return c[0] + 1j * c[1]
+
+    want = at_4hz(classical.pose[:, 2])
+    assert abs(at_4hz(out.pose[:, 2]) - want) < 0.5 * abs(at_4hz(alone.pose[:, 2]) - want)
+    finite = MpcCueing(params, MpcParameters(), GEOMETRY).run(t, f * 50.0, w)
+    assert np.all(np.isfinite(finite.pose))

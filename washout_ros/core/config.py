@@ -66,6 +66,7 @@ MPC_PARAMETER_NAMES = {
     'mpc.prediction_cutoff_hz': 'prediction_cutoff_hz',
     'mpc.prediction_decay_s': 'prediction_decay_s',
     'mpc.terminal_weight': 'terminal_weight',
+    'mpc.split_hz': 'split_hz',
     'mpc.budget_s': 'budget_s',
     'mpc.length_margin_m': 'length_margin_m',
     'mpc.rate_margin': 'rate_margin',

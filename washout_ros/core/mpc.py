@@ -40,8 +40,9 @@ Constraints at the end of every step:
 - actuator rates inside ``(1 - rate_margin)`` of the rate limit through the same Jacobian;
 - the tilt rate: roll and pitch rates stay within ``[min(0, w), max(0, w)]`` widened by the
   classical filter's ``tilt_max_rate_rad_s`` (the rotation perception threshold, Groen & Bles
-  2004): the platform may turn as the vehicle does, but any rotation it adds to tilt the
-  occupant (tilt coordination) or takes away stays below the threshold, so it is not felt.
+  2004), ``w`` the vehicle's rate as predicted over the step: the platform may turn as the
+  vehicle does, but any rotation it adds to tilt the occupant (tilt coordination) or takes
+  away stays below the threshold, so it is not felt.
 
 Horizon
 -------
@@ -84,6 +85,7 @@ import scipy.linalg
 import scipy.sparse as sp
 
 from washout_ros.core.errors import ConfigError, InputError
+from washout_ros.core.lti import ContinuousSystem, StateSpaceFilter
 from washout_ros.core.platform import leg_lengths, length_jacobian
 from washout_ros.core.vestibular import canal_system, otolith_system
 from washout_ros.core.washout import (
@@ -97,7 +99,7 @@ from washout_ros.core.washout import (
 )
 
 __all__ = ['MpcParameters', 'MpcCueing', 'OptimalCueing', 'PREDICTIONS', 'horizon_steps_s',
-           'tilt_rate_excess', 'REFERENCE_LIMITS']
+           'tilt_rate_excess', 'REFERENCE_LIMITS', 'split_system']
 
 PREDICTIONS = ('constant', 'preview')
 _N_PLATFORM = 12
@@ -135,6 +137,8 @@ class MpcParameters:
     weight_jerk : (6,) on the change of the input, per m/s^3 and rad/s^3
     prediction_cutoff_hz : the constant prediction holds the motion below this frequency
     prediction_decay_s : time constant of the held motion's decay, s (0: held)
+    split_hz : frequency split: above it the classical filter running beside renders the
+        motion, below it the MPC (0: the MPC renders everything); module doc, *Frequency split*
     terminal_weight : scale of the terminal cost on the platform's state at the end of the
         horizon: the cost-to-go (LQR, Riccati) of bringing the platform home under the home
         pull and input weights, so that a plan pays for the excursion it leaves (0: none)
@@ -157,6 +161,7 @@ class MpcParameters:
     prediction_cutoff_hz: float = 0.5
     prediction_decay_s: float = 0.5
     terminal_weight: float = 1.0
+    split_hz: float = 1.0
     budget_s: float = 0.005
     length_margin_m: float = 0.005
     rate_margin: float = 0.1
@@ -191,6 +196,7 @@ class MpcParameters:
                 raise ConfigError(f'{f.name} must be a whole number, got {value!r}')
             if not math.isfinite(number) or number < 0 or (
                     number == 0 and f.name not in ('prediction_decay_s', 'terminal_weight',
+                                                    'split_hz',
                                                     'budget_s',
                                                     'length_margin_m', 'rate_margin',
                                                     'fine_steps')):
@@ -253,6 +259,33 @@ def _zoh(a, b, h):
     block[:n, n:] = b * h
     e = scipy.linalg.expm(block)
     return e[:n, :n], e[:n, n:]
+
+
+def _without_tilt(row):
+    """Pose and pose rate (12,) of a classical output row without its tilt coordination: the
+    tilt is the low-frequency cue the MPC gives itself, within its own rate bound."""
+    out = row[0:12].copy()
+    out[3:5] -= row[21:23]
+    out[9:11] -= row[23:25]
+    return out
+
+
+def split_system(split_hz, damping=0.7071):
+    """The frequency split (module doc): inputs the reference (6) and the classical filter's
+    pose and pose rate without its tilt (12); outputs the reference through the low-pass
+    ``(2 zeta w s + w^2) / (s^2 + 2 zeta w s + w^2)`` (6), and the pose and rate through its
+    complement, the high-pass ``s^2 / (s^2 + 2 zeta w s + w^2)`` (12). The two sum to one, so
+    what the MPC leaves the classical filter renders. The high-pass falls steeply (a 0.25 Hz
+    lane change reaches the classical part at 6 % with a 1 Hz split), the low-pass slowly
+    (road noise at 4 Hz reaches the MPC at 37 %). The other complementary pair, a Butterworth
+    low-pass for the MPC and its complement for the classical filter, measured worse on the
+    tuning set (README, *Model predictive cueing*): its complement passes 70 % of a 0.5 Hz
+    slalom to the classical part, which then cues it on top of the MPC."""
+    wn = 2.0 * math.pi * split_hz
+    den = [1.0, 2.0 * damping * wn, wn * wn]
+    low = ContinuousSystem.from_tf([2.0 * damping * wn, wn * wn], den)
+    high = ContinuousSystem.from_tf([1.0, 0.0, 0.0], den)
+    return ContinuousSystem.block_diag([low] * 6 + [high] * 12)
 
 
 def _lag_form(a, b, c):
@@ -443,10 +476,11 @@ class _CueingQP:
                           **({'time_limit': time_limit} if time_limit else {}))
         self.jac_values = None
 
-    def fill(self, x0, ref, lin_w, offset, to_centre, u_prev):
+    def fill(self, x0, ref, lin_w, offset, to_centre, u_prev, turn_rates):
         """Bounds and Jacobian for the start state ``x0``, the reference ``ref`` (N, 6), the
         washout-point pose(s) ``lin_w`` ((6,) or (N, 6)) to linearise about, the offset of W
-        from the centre and the input before the first step (for the jerk term)."""
+        from the centre, the input before the first step (for the jerk term) and the
+        vehicle's roll and pitch rates the platform may follow, (2,) or (N, 2)."""
         p, nx, g = self.mpc, self.model.nx, self.geometry
         n = self.n_steps
         lo, up = self.lower, self.upper
@@ -475,7 +509,7 @@ class _CueingQP:
         lo[r0 + n_l:r0 + 2 * n_l] = -rate
         up[r0 + n_l:r0 + 2 * n_l] = rate
         r1 = r0 + 2 * n_l
-        w = ref[:, 3:5]                          # vehicle roll, pitch rates over the steps
+        w = np.broadcast_to(turn_rates, (n, 2))
         lo[r1:] = (np.minimum(0.0, w) - self.tilt_rate_rp).reshape(-1)
         up[r1:] = (np.maximum(0.0, w) + self.tilt_rate_rp).reshape(-1)
         self.jac_values = np.concatenate([jac.reshape(-1), jac.reshape(-1)])
@@ -533,6 +567,7 @@ class MpcCueing:
         self._h = horizon_steps_s(mpc)
         self._edges = np.concatenate([[0.0], np.cumsum(self._h)])
         self._setup()
+        self._split_system = split_system(mpc.split_hz) if mpc.split_hz > 0 else None
         self.solves = 0
         self.fallbacks = {}
         self.solve_times_s = None   # a list to record each solve's wall time (benchmarks)
@@ -578,6 +613,7 @@ class MpcCueing:
         self._last_error = np.zeros(6)
         self._plan = None
         self._plan_start_ns = None
+        self._split = StateSpaceFilter(self._split_system) if self._split_system else None
 
     def set_params(self, params):
         """New classical parameters (those the MPC shares); restarts like WashoutFilter."""
@@ -597,7 +633,7 @@ class MpcCueing:
         """Solve for the present state; True with the new plan in ``_plan``, False (counted in
         :attr:`fallbacks`) when the solve failed or overran its budget."""
         started = time.perf_counter()
-        self._qp.fill(x0, ref, x0[0:6], self._offset, self._to_centre, self._u)
+        self._qp.fill(x0, ref, x0[0:6], self._offset, self._to_centre, self._u, ref[:, 3:5])
         status, result = self._qp.solve()
         elapsed = time.perf_counter() - started
         self.solves += 1
@@ -685,8 +721,17 @@ class MpcCueing:
         """One input sample: classical beside, maybe a solve, the output row."""
         classical = self._classical.step(stamp_ns, f, w)
         fw, dw = classical[15:18], classical[18:21]
-        r_now = _clip_reference(np.concatenate([fw - (0.0, 0.0, self.params.gravity_m_s2), w]))
+        r_raw = _clip_reference(np.concatenate([fw - (0.0, 0.0, self.params.gravity_m_s2), w]))
         first = self._last_stamp_ns is None
+        if self._split is not None:
+            if first:
+                self._split.reset(self._split.system.steady_state(
+                    np.concatenate([r_raw, np.zeros(12)])))
+            split = self._split.step(round(dt_s * 1e9), np.concatenate(
+                [r_raw, _without_tilt(classical)]))
+            r_now = split[0:6]
+        else:
+            r_now = r_raw
         if not first:
             self._advance(dt_s)
         self._update_lowpass(r_now, 0.0 if first else dt_s)
@@ -706,11 +751,15 @@ class MpcCueing:
         self._last_error = self._model.ce @ x[:_N_PLATFORM] + self._model.de @ self._u - r_now
         row_out[0:12] = x[0:12]
         centre_from_washout_point(row_out, self._offset)
+        if self._split is not None:
+            row_out[0:12] += split[6:18]    # the classical filter's motion above the split
         row_out[12:15] = self._u[0:3]
         row_out[15:18] = fw
         row_out[18:21] = dw
         row_out[21] = x[3]
         row_out[22] = x[4]
+        row_out[23] = x[9]
+        row_out[24] = x[10]
         self._last_stamp_ns = stamp_ns
 
     def _fallback_input(self, stamp_ns):
@@ -756,6 +805,13 @@ class MpcCueing:
         fw = probe.run(stamps, f, w).specific_force_at_washout
         ref = _clip_reference(np.concatenate([fw - (0.0, 0.0, self.params.gravity_m_s2), w],
                                              axis=1))
+        if self._split_system is not None:
+            # what the MPC renders: the motion below the split, as in _sample (its own
+            # filter, so the live state is not touched)
+            lp = StateSpaceFilter(self._split_system)
+            lp.reset(self._split_system.steady_state(np.concatenate([ref[0], np.zeros(12)])))
+            ref = lp.run(block_intervals(stamps, None),
+                         np.concatenate([ref, np.zeros((ref.shape[0], 12))], axis=1))[:, 0:6]
         t = (stamps - stamps[0]) * 1e-9
         # each sample holds until the next; integral of the reference up to each stamp
         span = np.diff(t, append=t[-1] + (t[-1] - t[-2] if t.size > 1 else 0.01))
@@ -853,7 +909,7 @@ class OptimalCueing:
         x0 = np.zeros(self._model.nx)
         lin = np.zeros(6)
         for _ in range(1 + self.relinearisations):
-            qp.fill(x0, ref, lin, d, to_centre, np.zeros(6))
+            qp.fill(x0, ref, lin, d, to_centre, np.zeros(6), ref[:, 3:5])
             status, result = qp.solve()
             self.iterations.append(int(result.info.iter))
             if status is not None:
@@ -879,8 +935,8 @@ class OptimalCueing:
         out[:, 12:15] = u[:, 0:3]
         out[:, 15:18] = probe.specific_force_at_washout
         out[:, 18:21] = probe.angular_acceleration
-        out[:, 21] = out[:, 3]
-        out[:, 22] = out[:, 4]
+        out[:, 21:23] = out[:, 3:5]
+        out[:, 23:25] = out[:, 9:11]
         return WashoutOutput.from_block(out)
 
 

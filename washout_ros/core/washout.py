@@ -295,9 +295,10 @@ def washout_system(params):
 
 
 # Column layout of the kernel's output block.
-_POSE, _RATE, _ACC, _FW, _DW, _TILT = (slice(0, 6), slice(6, 12), slice(12, 15), slice(15, 18),
-                                       slice(18, 21), slice(21, 23))
-N_OUT = _N_OUT = 23
+_POSE, _RATE, _ACC, _FW, _DW, _TILT, _TILT_RATE = (
+    slice(0, 6), slice(6, 12), slice(12, 15), slice(15, 18), slice(18, 21), slice(21, 23),
+    slice(23, 25))
+N_OUT = _N_OUT = 25
 
 
 @numba.njit(cache=True, inline='always')
@@ -388,9 +389,9 @@ def washout_kernel(deriv, att, trans, index, dt_s, specific_force, angular_veloc
     ``soft``: the soft input limits, translation (3) then rotation (3), 0 for none.
     ``inertial``: the translational channel takes the specific force in the cabin's inertial
     frame (``gravity_mode 'reid_nahon'``). ``states``: derivative x and u, attitude x and u,
-    translation x and u, tilt [roll, pitch] and its rate. ``out`` (N, 23) receives pose (6),
+    translation x and u, tilt [roll, pitch] and its rate. ``out`` (N, 25) receives pose (6),
     pose rate (6), high-passed acceleration (3), specific force at the washout position (3),
-    angular acceleration (3), tilt [roll, pitch] (2).
+    angular acceleration (3), tilt [roll, pitch] (2) and its rate (2).
     """
     n = specific_force.shape[0]
     d_x, d_u, a_x, a_u, t_x, t_u, tilt, tilt_rate = states
@@ -443,6 +444,8 @@ def washout_kernel(deriv, att, trans, index, dt_s, specific_force, angular_veloc
             o[18 + i] = dw[i]
         o[21] = tilt[0]
         o[22] = tilt[1]
+        o[23] = tilt_rate[0]
+        o[24] = tilt_rate[1]
         centre_from_washout_point(o, offset)
 
 
@@ -482,6 +485,7 @@ class WashoutOutput:
     specific_force_at_washout : (N, 3) eq. 5 at the washout position, m/s^2
     angular_acceleration : (N, 3) estimated vehicle angular acceleration, rad/s^2
     tilt : (N, 2) tilt-coordination part of [roll, pitch], rad
+    tilt_rate : (N, 2) its rate, rad/s
     """
 
     pose: np.ndarray
@@ -490,11 +494,12 @@ class WashoutOutput:
     specific_force_at_washout: np.ndarray
     angular_acceleration: np.ndarray
     tilt: np.ndarray
+    tilt_rate: np.ndarray
 
     @classmethod
     def from_block(cls, block):
         return cls(block[:, _POSE], block[:, _RATE], block[:, _ACC], block[:, _FW],
-                   block[:, _DW], block[:, _TILT])
+                   block[:, _DW], block[:, _TILT], block[:, _TILT_RATE])
 
 
 def check_signals(t, specific_force, angular_velocity, min_samples=1):
@@ -727,9 +732,10 @@ class WashoutFilter:
 
         Returns
         -------
-        ndarray, shape (23,)
+        ndarray, shape (25,)
             pose (6), pose rate (6), acceleration (3), specific force at the washout position
-            (3), angular acceleration (3), tilt [roll, pitch] (2); see :class:`WashoutOutput`.
+            (3), angular acceleration (3), tilt [roll, pitch] (2) and its rate (2); see
+            :class:`WashoutOutput`.
         """
         # Copy into preallocated rows and check finiteness on six Python floats: on the 1 kHz
         # path this is several microseconds cheaper than np.asarray + np.isfinite.
