@@ -75,7 +75,7 @@
       prediction_decay_s: 0.5              # ... fading over 0.5 s
       budget_s: 0.005                      # a live solve past 5 ms falls back (diagnostics)
       length_margin_m: 0.005
-      rate_margin: 0.1
+      rate_margin: 0.3                     # reserve for the classical part above the split
       max_iter: 1000
 
     # The Stewart platform: PlatformGeometry.from_radii (semi-regular hexagon, leg_1..leg_6

@@ -56,6 +56,19 @@ the horizon (decaying with ``prediction_decay_s`` when that is set), and what li
 cutoff (road noise, 1-8 Hz, which cannot be predicted) fades from its present value with the
 cutoff's time constant. ``'preview'`` (replay): the bag's own future, averaged over each step.
 
+Frequency split
+---------------
+``split_hz`` (default 1 Hz; 0: off): the MPC renders the vehicle's motion low-passed at the
+split, and the classical filter running beside renders what lies above it: its commanded pose
+and rate, without its tilt coordination, through the complementary high-pass
+(:func:`split_system`), added to the MPC's. Road noise (1-8 Hz) cannot be predicted, and an
+MPC that holds its input for a control period renders it late: on motorway_rough that made
+the cue worse than a platform standing still, where the classical filter, which follows every
+sample, renders it well. The split is the structure of frequency-splitting MPC cueing
+(arXiv 2309.01689). The high-passed part is millimetres and is not under the MPC's
+constraints; ``rate_margin`` keeps actuator speed in reserve for it, and the limiter after
+the method catches the rest (its share is reported).
+
 Time
 ----
 A solve runs when a sample reaches the next control instant; between solves the state
@@ -144,7 +157,8 @@ class MpcParameters:
         pull and input weights, so that a plan pays for the excursion it leaves (0: none)
     budget_s : time budget of one live solve, s (OSQP's time limit)
     length_margin_m : actuator length margin inside the stroke, m
-    rate_margin : fraction of the actuator rate limit kept in reserve
+    rate_margin : fraction of the actuator rate limit kept in reserve (for the classical
+        filter's part above the split: road noise moves the actuators fast over millimetres)
     max_iter : OSQP iteration limit
     """
 
@@ -164,7 +178,7 @@ class MpcParameters:
     split_hz: float = 1.0
     budget_s: float = 0.005
     length_margin_m: float = 0.005
-    rate_margin: float = 0.1
+    rate_margin: float = 0.3
     max_iter: int = 1000
 
     _SIZES = {'weight_specific_force': 3, 'weight_angular_velocity': 3, 'weight_position': 6,
@@ -836,10 +850,11 @@ class OptimalCueing:
     (``method: optimal``, offline only: ``washout_replay --method optimal``).
 
     One QP over the whole motion on a grid of ``mpc.control_period_s``: the MPC's model, cost
-    (weights of ``mpc``), perception thresholds (the tilt-rate bounds) and actuator limits, with
-    the whole future known and no horizon. The actuator constraints are linearised about the
-    platform at neutral, then re-linearised ``relinearisations`` times about the previous
-    solution's own poses (one Jacobian per step). The result runs through the same limiter,
+    (weights of ``mpc``), perception thresholds (the tilt-rate bounds), actuator limits and
+    frequency split (the classical filter's motion above ``split_hz``), with the whole future
+    known and no horizon: the bound of the MPC's structure. The actuator constraints are
+    linearised about the platform at neutral, then re-linearised ``relinearisations`` times
+    about the previous solution's own poses (one Jacobian per step). The result runs through the same limiter,
     perception and fidelity as every method (:func:`~washout_ros.core.chain.simulate`), which
     checks it with the exact inverse kinematics: the limited share says whether the
     linearisation held. Its perceived error is the lower bound that the MPC and the classical
@@ -893,6 +908,19 @@ class OptimalCueing:
         ref_samples = _clip_reference(np.concatenate(
             [probe.specific_force_at_washout - (0.0, 0.0, self.params.gravity_m_s2), w],
             axis=1))
+        high = None
+        if self.mpc.split_hz > 0:
+            # the MPC's structure: the classical filter's motion above the split, the
+            # optimisation below it (MpcCueing, *Frequency split*)
+            system = split_system(self.mpc.split_hz)
+            classical = np.concatenate([probe.pose, probe.pose_rate], axis=1)
+            classical[:, 3:5] -= probe.tilt
+            classical[:, 9:11] -= probe.tilt_rate
+            split = StateSpaceFilter(system)
+            split.reset(system.steady_state(np.concatenate([ref_samples[0], np.zeros(12)])))
+            out_split = split.run(block_intervals(stamps, None),
+                                  np.concatenate([ref_samples, classical], axis=1))
+            ref_samples, high = out_split[:, 0:6], out_split[:, 6:18]
         ts = (stamps - stamps[0]) * 1e-9
         period = self.mpc.control_period_s
         n = max(1, int(math.ceil(ts[-1] / period - 1e-9)))
@@ -932,6 +960,8 @@ class OptimalCueing:
         out[:, 6:12] = start[k, 6:12] + u * tau
         for row in out:
             centre_from_washout_point(row, d)
+        if high is not None:
+            out[:, 0:12] += high
         out[:, 12:15] = u[:, 0:3]
         out[:, 15:18] = probe.specific_force_at_washout
         out[:, 18:21] = probe.angular_acceleration
