@@ -854,12 +854,14 @@ class OptimalCueing:
     frequency split (the classical filter's motion above ``split_hz``), with the whole future
     known and no horizon: the bound of the MPC's structure. The actuator constraints are
     linearised about the platform at neutral, then re-linearised ``relinearisations`` times
-    about the previous solution's own poses (one Jacobian per step). The result runs through the same limiter,
-    perception and fidelity as every method (:func:`~washout_ros.core.chain.simulate`), which
-    checks it with the exact inverse kinematics: the limited share says whether the
-    linearisation held. Its perceived error is the lower bound that the MPC and the classical
-    filter are compared with (within the cost's weights: it minimises the same cost as the MPC,
-    not the MSE alone). The interface of :class:`MpcCueing` for ``run``; it cannot ``step``.
+    about the previous solution's own poses (one Jacobian per step). The result runs through
+    the same limiter, perception and fidelity as every method
+    (:func:`~washout_ros.core.chain.simulate`), which checks it with the exact inverse
+    kinematics: the limited share says whether the linearisation held. Its perceived error is
+    what the methods are compared with: the best the MPC's structure and cost can do with the
+    motion known. It is a bound of that cost, not of every method's MSE (it minimises the MPC's
+    cost, with its home pull and smoothness, not the MSE alone), so another method can beat
+    its MSE. The interface of :class:`MpcCueing` for ``run``; it cannot ``step``.
     """
 
     #: OSQP for the one large solve: tighter and longer than the live MPC's
