@@ -111,10 +111,9 @@ from washout_ros.core.washout import (
     WashoutOutput,
 )
 
-__all__ = ['MpcParameters', 'MpcCueing', 'OptimalCueing', 'PREDICTIONS', 'horizon_steps_s',
+__all__ = ['MpcParameters', 'MpcCueing', 'OptimalCueing', 'horizon_steps_s',
            'tilt_rate_excess', 'REFERENCE_LIMITS', 'split_system']
 
-PREDICTIONS = ('constant', 'preview')
 _N_PLATFORM = 12
 _SOLVED = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
 #: A solve that ran out of iterations is used when its constraints hold to this (m, m/s, rad/s)
@@ -581,6 +580,7 @@ class MpcCueing:
         self._h = horizon_steps_s(mpc)
         self._edges = np.concatenate([[0.0], np.cumsum(self._h)])
         self._setup()
+        self._vestibular_steps = {}    # per sample interval, ns -> ZOH matrices
         self._split_system = split_system(mpc.split_hz) if mpc.split_hz > 0 else None
         self.solves = 0
         self.fallbacks = {}
@@ -725,10 +725,9 @@ class MpcCueing:
 
     def _vestibular_step(self, dt_s):
         key = round(dt_s * 1e9)
-        cache = self.__dict__.setdefault('_vcache', {})
-        found = cache.get(key)
+        found = self._vestibular_steps.get(key)
         if found is None:
-            found = cache[key] = _zoh(self._model.av, self._model.bv, dt_s)
+            found = self._vestibular_steps[key] = _zoh(self._model.av, self._model.bv, dt_s)
         return found
 
     def _sample(self, stamp_ns, dt_s, f, w, row_out, preview):
@@ -792,11 +791,9 @@ class MpcCueing:
         last = self._last_stamp_ns
         dt_s = 0.0 if last is None else (stamp_ns - last) * 1e-9
         out = np.empty(N_OUT)
-        try:
-            self._sample(stamp_ns, dt_s, np.asarray(specific_force, dtype=float),
-                         np.asarray(angular_velocity, dtype=float), out, None)
-        except InputError:
-            raise
+        # the classical filter beside checks the sample first (InputError before any state
+        # of the MPC changes)
+        self._sample(stamp_ns, dt_s, specific_force, angular_velocity, out, None)
         return out
 
     def run(self, t, specific_force, angular_velocity, preview=False):
