@@ -44,7 +44,7 @@ for the MPC, worst over the same cases of its MSE over the classical default's:
 ratio to the default (``mpc_w_ratio_to_classical``), ``lane_change_mpc_corr``,
 ``mpc_max_limited_share``, ``mpc_max_tilt_rate_deg_s``, and the bound's worst ratio to
 standing still and largest limited share (``optimal_*``).
-Run: ``python bench/cueing_quality.py`` from the package root (about three minutes).
+Run: ``python bench/cueing_quality.py`` from the package root (about four minutes).
 """
 
 import dataclasses

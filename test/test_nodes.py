@@ -711,3 +711,30 @@ def test_switching_to_mpc_at_runtime_crossfades_and_then_runs_the_offline_mpc(ro
     # after the 1 s fade the output is the offline MPC started at sample k
     assert_allclose(got[k + 110:], mpc[110:], rtol=0, atol=1e-9)
     assert abs(got[k, 0] - mpc[0, 0]) > 1e-3          # it did fade: not the MPC at once
+
+
+def test_mpc_solves_past_their_budget_fall_back_and_show_on_diagnostics(ros):
+    # a budget of a microsecond: every solve runs past it (OSQP's time limit), so every control
+    # period falls back; the platform keeps moving without a jump and the node says so
+    node = _washout_node(ros, [Parameter('method', value='mpc'),
+                               Parameter('mpc.budget_s', value=1e-6),
+                               Parameter('diagnostics_period_s', value=0.2)])
+    poses = ros.collect(PoseStamped, 'platform/pose')
+    diags = ros.collect(DiagnosticArray, 'diagnostics')
+    pub = ros.helper.create_publisher(Imu, 'vehicle/imu', DEEP)
+    ros.wait_matched(pub, [])
+    stamps = (np.arange(100) * 10_000_000 + 10**9).astype(np.int64)
+    t = (stamps - stamps[0]) * 1e-9
+    f = np.tile([0.0, 0.0, G], (stamps.size, 1))
+    f[:, 0] = 1.0 * np.sin(2 * np.pi * 0.5 * t)
+    msgs = [_imu(s, a, (0.0, 0.0, 0.0)) for s, a in zip(stamps, f)]
+    ros.feed(pub, msgs, lambda: node.samples)
+    assert ros.spin_until(lambda: len(poses) == len(msgs))
+    got = np.array([_pose_of(m) for m in poses])
+    assert np.all(np.isfinite(got)) and np.abs(np.diff(got, axis=0)).max() < 1e-3
+    assert ros.spin_until(lambda: (_diag_values(diags, 'washout') or (0,))[0] ==
+                          DiagnosticStatus.WARN, 3.0)
+    level, message, values = _diag_values(diags, 'washout')
+    assert 'MPC solves fell back' in message
+    assert int(values['mpc_fallbacks_over_budget']) >= 40      # 50 solves, at 20 ms
+    assert values['method'] == 'mpc'
