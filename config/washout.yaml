@@ -71,7 +71,7 @@
         jerk: [0.01, 0.01, 0.01, 0.01, 0.01, 0.01]
       terminal_weight: 1.0                 # cost-to-go of where the horizon ends
       split_hz: 1.0                        # above: the classical filter's motion (road noise)
-      prediction_cutoff_hz: 0.5            # held: the motion below 0.5 Hz ...
+      prediction_cutoff_hz: 0.3            # held: the motion below 0.3 Hz ...
       prediction_decay_s: 0.5              # ... fading over 0.5 s
       budget_s: 0.005                      # a live solve past 5 ms falls back (diagnostics)
       length_margin_m: 0.005

@@ -171,7 +171,7 @@ class MpcParameters:
     weight_velocity: np.ndarray = _vec(1.0, 1.0, 1.0, 1.0, 1.0, 1.0)
     weight_acceleration: np.ndarray = _vec(0.05, 0.05, 0.05, 0.05, 0.05, 0.05)
     weight_jerk: np.ndarray = _vec(0.01, 0.01, 0.01, 0.01, 0.01, 0.01)
-    prediction_cutoff_hz: float = 0.5
+    prediction_cutoff_hz: float = 0.3
     prediction_decay_s: float = 0.5
     terminal_weight: float = 1.0
     split_hz: float = 1.0
