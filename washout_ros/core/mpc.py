@@ -30,7 +30,10 @@ perceived error is the model applied to the error, so the cost sees what the occ
 Cost, over horizon steps of length ``h_k`` (an integral, so the steps may differ):
 ``sum_k h_k (|W_f y_f|^2 + |W_w y_w|^2 + |W_q q|^2 + |W_v qdot|^2 + |W_u u|^2)
 + |W_j (u_k - u_{k-1})|^2 / h_k``, with ``y`` the perceived errors. The pose and rate terms pull
-the platform home (the washout); the last two keep it smooth.
+the platform home (the washout); the last two keep it smooth. With ``terminal_weight`` the
+state where the horizon ends also pays its cost-to-go: the Riccati solution of the last step's
+model with the same stage cost and a zero reference, so a plan cannot leave an excursion or a
+perceived error it never pays for (without it the held prediction over-commits).
 
 Constraints at the end of every step:
 
