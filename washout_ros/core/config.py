@@ -77,16 +77,8 @@ MPC_PARAMETER_NAMES = {
 def mpc_parameters(params, base=None):
     """:class:`~washout_ros.core.mpc.MpcParameters` from flattened parameters (missing names
     keep ``base``)."""
-    base = base if base is not None else MpcParameters()
-    changes = {field: params[name] for name, field in MPC_PARAMETER_NAMES.items()
-               if name in params}
-    try:
-        return base.replace(**changes)
-    except ConfigError as exc:
-        msg = str(exc)
-        for name, field in MPC_PARAMETER_NAMES.items():
-            msg = msg.replace(field, name)
-        raise ConfigError(msg) from None
+    return _replaced(base if base is not None else MpcParameters(), MPC_PARAMETER_NAMES,
+                     params)
 
 
 def cueing_method(params, default='classical'):
@@ -168,19 +160,23 @@ def load_parameters(path, node_name=None):
     return params
 
 
-def washout_parameters(params, base=None):
-    """:class:`WashoutParameters` from flattened parameters (missing names keep ``base``)."""
-    base = base if base is not None else WashoutParameters()
-    changes = {field: params[name] for name, field in WASHOUT_PARAMETER_NAMES.items()
-               if name in params}
+def _replaced(base, names, params):
+    """``base`` with the fields of the ROS parameters ``names`` (name -> field) that
+    ``params`` gives; a ConfigError names the ROS parameter, not the dataclass field."""
+    changes = {field: params[name] for name, field in names.items() if name in params}
     try:
         return base.replace(**changes)
     except ConfigError as exc:
-        # name the ROS parameter, not the dataclass field
         msg = str(exc)
-        for name, field in WASHOUT_PARAMETER_NAMES.items():
+        for name, field in names.items():
             msg = msg.replace(field, name)
         raise ConfigError(msg) from None
+
+
+def washout_parameters(params, base=None):
+    """:class:`WashoutParameters` from flattened parameters (missing names keep ``base``)."""
+    return _replaced(base if base is not None else WashoutParameters(),
+                     WASHOUT_PARAMETER_NAMES, params)
 
 
 def washout_position(params, default=(0.0, 0.0, 0.0)):

@@ -263,8 +263,58 @@ def tilt_rate_excess(pose_rate, angular_velocity):
 REFERENCE_LIMITS = np.array([30.0, 30.0, 30.0, 5.0, 5.0, 5.0])
 
 
-def _clip_reference(r):
-    return np.clip(r, -REFERENCE_LIMITS, REFERENCE_LIMITS)
+def _inputs(classical, angular_velocity, gravity):
+    """What the MPC takes from the classical filter running beside it, a block
+    (:class:`~washout_ros.core.washout.WashoutOutput`, N samples): the reference (N, 6), the
+    specific force at the washout position less gravity and the vehicle's angular velocity,
+    clipped to :data:`REFERENCE_LIMITS`; and the classical filter's pose and pose rate without
+    its tilt coordination (N, 12), the part the frequency split hands over (the tilt is the
+    low-frequency cue the MPC gives itself, within its own rate bound)."""
+    ref = np.concatenate([classical.specific_force_at_washout - (0.0, 0.0, gravity),
+                          angular_velocity], axis=1)
+    motion = np.concatenate([classical.pose, classical.pose_rate], axis=1)
+    motion[:, 3:5] -= classical.tilt
+    motion[:, 9:11] -= classical.tilt_rate
+    return np.clip(ref, -REFERENCE_LIMITS, REFERENCE_LIMITS), motion
+
+
+def _split_block(system, stamps, ref, motion):
+    """The split filter over a block from the steady state of its first reference:
+    (N, 18), the low-passed reference then the high-passed motion."""
+    split = StateSpaceFilter(system)
+    split.reset(system.steady_state(np.concatenate([ref[0], np.zeros(12)])))
+    return split.run(block_intervals(stamps, None), np.concatenate([ref, motion], axis=1))
+
+
+def _pivot(params, washout_position, platform_centre):
+    """The offset ``d`` of the washout point from the platform centre (zero under
+    ``pivot_mode 'paper'``) and the first-order map of the washout point's pose to the
+    centre's, ``p_C = p_W + [d]_x theta`` (6, 6)."""
+    d = washout_position - platform_centre if params.pivot_mode == 'washout_point' else \
+        np.zeros(3)
+    m = np.eye(6)
+    m[0:3, 3:6] = np.array([[0.0, -d[2], d[1]], [d[2], 0.0, -d[0]], [-d[1], d[0], 0.0]])
+    return d, m
+
+
+class _Held:
+    """A signal held from each sample to the next, and its means over any intervals (past
+    the last sample the last value is held)."""
+
+    def __init__(self, t, samples):
+        span = np.diff(t, append=t[-1] + (t[-1] - t[-2] if t.size > 1 else 0.01))
+        self.integral = np.concatenate([np.zeros((1, samples.shape[1])),
+                                        np.cumsum(samples * span[:, None], axis=0)])
+        self.ends = np.concatenate([t, [t[-1] + span[-1]]])
+        self.last = samples[-1]
+
+    def means(self, edges):
+        """Mean over each interval between consecutive ``edges`` (s), (len(edges) - 1, m)."""
+        inside = np.minimum(edges, self.ends[-1])
+        cum = np.stack([np.interp(inside, self.ends, self.integral[:, i])
+                        for i in range(self.integral.shape[1])], axis=1)
+        cum += np.maximum(0.0, edges - self.ends[-1])[:, None] * self.last[None, :]
+        return np.diff(cum, axis=0) / np.diff(edges)[:, None]
 
 
 def _zoh(a, b, h):
@@ -275,15 +325,6 @@ def _zoh(a, b, h):
     block[:n, n:] = b * h
     e = scipy.linalg.expm(block)
     return e[:n, :n], e[:n, n:]
-
-
-def _without_tilt(row):
-    """Pose and pose rate (12,) of a classical output row without its tilt coordination: the
-    tilt is the low-frequency cue the MPC gives itself, within its own rate bound."""
-    out = row[0:12].copy()
-    out[3:5] -= row[21:23]
-    out[9:11] -= row[23:25]
-    return out
 
 
 def split_system(split_hz, damping=0.7071):
@@ -610,13 +651,8 @@ class MpcCueing:
         return self._classical.primed
 
     def _set_offset(self):
-        d = self._classical.washout_position - self._classical.platform_centre \
-            if self.params.pivot_mode == 'washout_point' else np.zeros(3)
-        self._offset = d
-        # first-order pose of the centre from the pose of W: p_C = p_W + [d]_x theta
-        m = np.eye(6)
-        m[0:3, 3:6] = np.array([[0.0, -d[2], d[1]], [d[2], 0.0, -d[0]], [-d[1], d[0], 0.0]])
-        self._to_centre = m
+        self._offset, self._to_centre = _pivot(self.params, self._classical.washout_position,
+                                               self._classical.platform_centre)
 
     def reset(self):
         """Forget the past: the next sample starts at neutral, at rest."""
@@ -733,18 +769,16 @@ class MpcCueing:
             found = self._vestibular_steps[key] = _zoh(self._model.av, self._model.bv, dt_s)
         return found
 
-    def _sample(self, stamp_ns, dt_s, f, w, row_out, preview):
-        """One input sample: classical beside, maybe a solve, the output row."""
-        classical = self._classical.step(stamp_ns, f, w)
-        fw, dw = classical[15:18], classical[18:21]
-        r_raw = _clip_reference(np.concatenate([fw - (0.0, 0.0, self.params.gravity_m_s2), w]))
+    def _sample(self, stamp_ns, dt_s, r_raw, motion, fw, dw, row_out, preview):
+        """One input sample, from what the classical filter beside made of it (the reference,
+        its motion without the tilt, the transferred force and the angular acceleration,
+        :func:`_inputs`): maybe a solve, the output row."""
         first = self._last_stamp_ns is None
         if self._split is not None:
             if first:
                 self._split.reset(self._split.system.steady_state(
                     np.concatenate([r_raw, np.zeros(12)])))
-            split = self._split.step(round(dt_s * 1e9), np.concatenate(
-                [r_raw, _without_tilt(classical)]))
+            split = self._split.step(round(dt_s * 1e9), np.concatenate([r_raw, motion]))
             r_now = split[0:6]
         else:
             r_now = r_raw
@@ -793,10 +827,14 @@ class MpcCueing:
         stamp_ns = int(stamp_ns)
         last = self._last_stamp_ns
         dt_s = 0.0 if last is None else (stamp_ns - last) * 1e-9
-        out = np.empty(N_OUT)
         # the classical filter beside checks the sample first (InputError before any state
         # of the MPC changes)
-        self._sample(stamp_ns, dt_s, specific_force, angular_velocity, out, None)
+        row = self._classical.step(stamp_ns, specific_force, angular_velocity)
+        ref, motion = _inputs(WashoutOutput.from_block(row[None]),
+                              np.asarray(angular_velocity, dtype=float).reshape(1, 3),
+                              self.params.gravity_m_s2)
+        out = np.empty(N_OUT)
+        self._sample(stamp_ns, dt_s, ref[0], motion[0], row[15:18], row[18:21], out, None)
         return out
 
     def run(self, t, specific_force, angular_velocity, preview=False):
@@ -807,40 +845,24 @@ class MpcCueing:
         if stamps.size == 0:
             return WashoutOutput.from_block(out)
         dt_ns = block_intervals(stamps, self._last_stamp_ns)
-        look = self._preview_function(stamps, f, w) if preview else None
+        classical = self._classical.run(stamps, f, w)
+        ref, motion = _inputs(classical, w, self.params.gravity_m_s2)
+        look = self._preview_function(stamps, ref, motion) if preview else None
+        fw, dw = classical.specific_force_at_washout, classical.angular_acceleration
         for k in range(stamps.size):
             dt_s = 0.0 if (k == 0 and self._last_stamp_ns is None) else dt_ns[k] * 1e-9
-            self._sample(int(stamps[k]), dt_s, f[k], w[k], out[k], look)
+            self._sample(int(stamps[k]), dt_s, ref[k], motion[k], fw[k], dw[k], out[k], look)
         return WashoutOutput.from_block(out)
 
-    def _preview_function(self, stamps, f, w):
-        """``stamp -> (N, 6)`` the block's own reference averaged over each horizon step."""
-        probe = WashoutFilter(self.params, self.washout_position, self.platform_centre)
-        fw = probe.run(stamps, f, w).specific_force_at_washout
-        ref = _clip_reference(np.concatenate([fw - (0.0, 0.0, self.params.gravity_m_s2), w],
-                                             axis=1))
+    def _preview_function(self, stamps, ref, motion):
+        """``stamp -> (N, 6)`` the block's own reference (what the MPC renders: below the split)
+        averaged over each horizon step."""
         if self._split_system is not None:
-            # what the MPC renders: the motion below the split, as in _sample (its own
-            # filter, so the live state is not touched)
-            lp = StateSpaceFilter(self._split_system)
-            lp.reset(self._split_system.steady_state(np.concatenate([ref[0], np.zeros(12)])))
-            ref = lp.run(block_intervals(stamps, None),
-                         np.concatenate([ref, np.zeros((ref.shape[0], 12))], axis=1))[:, 0:6]
-        t = (stamps - stamps[0]) * 1e-9
-        # each sample holds until the next; integral of the reference up to each stamp
-        span = np.diff(t, append=t[-1] + (t[-1] - t[-2] if t.size > 1 else 0.01))
-        integral = np.concatenate([np.zeros((1, 6)), np.cumsum(ref * span[:, None], axis=0)])
-        ends = np.concatenate([t, [t[-1] + span[-1]]])
-        edges = self._edges
+            ref = _split_block(self._split_system, stamps, ref, motion)[:, 0:6]
+        held = _Held((stamps - stamps[0]) * 1e-9, ref)
 
         def look(stamp_ns):
-            t0 = (stamp_ns - stamps[0]) * 1e-9
-            at = t0 + edges
-            inside = np.minimum(at, ends[-1])
-            cum = np.stack([np.interp(inside, ends, integral[:, i]) for i in range(6)], axis=1)
-            # past the end of the bag the last sample is held
-            cum += np.maximum(0.0, at - ends[-1])[:, None] * ref[-1][None, :]
-            return np.diff(cum, axis=0) / self._h[:, None]
+            return held.means((stamp_ns - stamps[0]) * 1e-9 + self._edges)
 
         return look
 
@@ -907,32 +929,20 @@ class OptimalCueing:
         stamps, f, w = check_signals(t, specific_force, angular_velocity, min_samples=2)
         self._probe.reset()
         probe = self._probe.run(stamps, f, w)
-        ref_samples = _clip_reference(np.concatenate(
-            [probe.specific_force_at_washout - (0.0, 0.0, self.params.gravity_m_s2), w],
-            axis=1))
+        ref_samples, motion = _inputs(probe, w, self.params.gravity_m_s2)
         high = None
         if self.mpc.split_hz > 0:
             # the MPC's structure: the classical filter's motion above the split, the
             # optimisation below it (MpcCueing, *Frequency split*)
-            system = split_system(self.mpc.split_hz)
-            classical = np.concatenate([probe.pose, probe.pose_rate], axis=1)
-            classical[:, 3:5] -= probe.tilt
-            classical[:, 9:11] -= probe.tilt_rate
-            split = StateSpaceFilter(system)
-            split.reset(system.steady_state(np.concatenate([ref_samples[0], np.zeros(12)])))
-            out_split = split.run(block_intervals(stamps, None),
-                                  np.concatenate([ref_samples, classical], axis=1))
-            ref_samples, high = out_split[:, 0:6], out_split[:, 6:18]
+            split = _split_block(split_system(self.mpc.split_hz), stamps, ref_samples, motion)
+            ref_samples, high = split[:, 0:6], split[:, 6:18]
         ts = (stamps - stamps[0]) * 1e-9
         period = self.mpc.control_period_s
         n = max(1, int(math.ceil(ts[-1] / period - 1e-9)))
         edges = np.arange(n + 1) * period
-        ref = _interval_means(ts, ref_samples, edges)
-        d = self._probe.washout_position - self._probe.platform_centre \
-            if self.params.pivot_mode == 'washout_point' else np.zeros(3)
-        to_centre = np.eye(6)
-        to_centre[0:3, 3:6] = np.array([[0.0, -d[2], d[1]], [d[2], 0.0, -d[0]],
-                                        [-d[1], d[0], 0.0]])
+        ref = _Held(ts, ref_samples).means(edges)
+        d, to_centre = _pivot(self.params, self._probe.washout_position,
+                              self._probe.platform_centre)
         th = self.params.tilt_max_rate_rad_s
         qp = _CueingQP(self._model, np.diff(edges), self.mpc.replace(max_iter=self.MAX_ITER),
                        self.geometry, (th[1], th[0]), eps=self.EPS)
@@ -970,16 +980,3 @@ class OptimalCueing:
         out[:, 21:23] = out[:, 3:5]
         out[:, 23:25] = out[:, 9:11]
         return WashoutOutput.from_block(out)
-
-
-def _interval_means(t, samples, edges):
-    """Means of a signal held from each sample to the next over the intervals ``edges``."""
-    span = np.diff(t, append=t[-1] + (t[-1] - t[-2]))
-    integral = np.concatenate([np.zeros((1, samples.shape[1])),
-                               np.cumsum(samples * span[:, None], axis=0)])
-    ends = np.concatenate([t, [t[-1] + span[-1]]])
-    inside = np.minimum(edges, ends[-1])
-    cum = np.stack([np.interp(inside, ends, integral[:, i]) for i in range(samples.shape[1])],
-                   axis=1)
-    cum += np.maximum(0.0, edges - ends[-1])[:, None] * samples[-1][None, :]
-    return np.diff(cum, axis=0) / np.diff(edges)[:, None]
