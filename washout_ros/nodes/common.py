@@ -421,21 +421,26 @@ _WASHOUT_DOC = {
 def _plain(value):
     if isinstance(value, np.ndarray):
         return [float(v) for v in value]
-    if isinstance(value, str):
+    if isinstance(value, (str, int)):     # an int stays an integer parameter
         return value
     return float(value)
 
 
-def washout_specs():
-    """Specs of the classical washout's parameters (names of ``WASHOUT_PARAMETER_NAMES``)."""
-    defaults = WashoutParameters()
+def _field_specs(names, docs, defaults):
+    """Specs of the ROS parameters ``names`` (name -> field of the dataclass ``defaults``),
+    described by ``docs`` (name -> description, low, high), defaulting to its values."""
     out = []
-    for name, field in WASHOUT_PARAMETER_NAMES.items():
-        description, low, high = _WASHOUT_DOC[name]
+    for name, field in names.items():
+        description, low, high = docs[name]
         default = _plain(getattr(defaults, field))
         length = len(default) if isinstance(default, list) else None
         out.append(Spec(name, default, description, low, high, length=length))
     return out
+
+
+def washout_specs():
+    """Specs of the classical washout's parameters (names of ``WASHOUT_PARAMETER_NAMES``)."""
+    return _field_specs(WASHOUT_PARAMETER_NAMES, _WASHOUT_DOC, WashoutParameters())
 
 
 _MPC_DOC = {
@@ -477,16 +482,9 @@ _MPC_DOC = {
 
 def cueing_specs():
     """Specs of the cueing method (``method``) and of the MPC (``MPC_PARAMETER_NAMES``)."""
-    defaults = MpcParameters()
-    out = [Spec('method', METHODS[0], 'cueing method: classical (the washout filter, eqs. 1-4) '
-                'or mpc (model predictive cueing); a change crossfades like other parameters')]
-    for name, field in MPC_PARAMETER_NAMES.items():
-        description, low, high = _MPC_DOC[name]
-        value = getattr(defaults, field)
-        default = value if isinstance(value, int) else _plain(value)
-        length = len(default) if isinstance(default, list) else None
-        out.append(Spec(name, default, description, low, high, length=length))
-    return out
+    return [Spec('method', METHODS[0], 'cueing method: classical (the washout filter, eqs. 1-4) '
+                 'or mpc (model predictive cueing); a change crossfades like other '
+                 'parameters')] + _field_specs(MPC_PARAMETER_NAMES, _MPC_DOC, MpcParameters())
 
 
 _PLATFORM_DOC = {
