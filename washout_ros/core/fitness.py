@@ -752,6 +752,17 @@ def reference_metrics(result, names, geometry):
     return out
 
 
+def _stacked(metrics, names):
+    """Raw metrics of several positions (a list of :func:`reference_metrics` dicts) as the
+    arrays over particles that :func:`combine` takes."""
+    raw = {'usage': np.array([m['usage'] for m in metrics]),
+           'margins': np.array([m['margins'] for m in metrics])}
+    for nm in names:
+        raw[nm] = {k: np.array([m[nm][k] for m in metrics]) for k in ('mse_f', 'mse_w',
+                                                                     'corr_f')}
+    return raw
+
+
 def combine(raw, common, settings, mode, names, master, stroke_m):
     """Fitness of one trajectory from raw metrics (arrays over particles) and common values.
 
@@ -1065,14 +1076,9 @@ class WashoutFitness:
     def _chain_metrics(self, X, tr):
         """Raw metrics by one :func:`~washout_ros.core.chain.simulate` per position: the path
         of the cueing methods the swarm kernel does not mirror (``method: mpc``; slow)."""
-        each = [reference_metrics(simulate(self.config, tr.stamps, tr.f, tr.w, x), self.names,
-                                  self.config.platform) for x in X]
-        raw = {'usage': np.array([e['usage'] for e in each]),
-               'margins': np.array([e['margins'] for e in each])}
-        for nm in self.names:
-            raw[nm] = {k: np.array([e[nm][k] for e in each]) for k in ('mse_f', 'mse_w',
-                                                                       'corr_f')}
-        return raw
+        return _stacked([reference_metrics(simulate(self.config, tr.stamps, tr.f, tr.w, x),
+                                           self.names, self.config.platform) for x in X],
+                        self.names)
 
     def terms(self, X, trajectory=0):
         """``(F, terms)`` of one trajectory: the normalised terms, arrays (n,)."""
@@ -1103,10 +1109,8 @@ class WashoutFitness:
         """
         values = []
         for tr, res in zip(self.trajectories, results, strict=True):
-            raw = reference_metrics(res, self.names, self.config.platform)
-            raw = {k: (np.atleast_1d(v) if not isinstance(v, dict) else
-                       {kk: np.atleast_1d(vv) for kk, vv in v.items()})
-                   for k, v in raw.items()}
+            raw = _stacked([reference_metrics(res, self.names, self.config.platform)],
+                           self.names)
             values.append(combine(raw, tr.common, self.settings, self.mode, self.names,
                                   self.master, self.config.platform.stroke_m)[0][0])
         return float(np.sum(values) if self.aggregate == 'sum' else np.max(values))
