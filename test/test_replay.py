@@ -86,14 +86,17 @@ def test_replay_equals_the_live_graph(bag, tmp_path):
     messages = [msg for _, msg, _ in read_messages(bag, ['vehicle/imu'])]
     n = len(messages)
     try:
-        # A first sample sent right after discovery can be lost on a loaded machine; then the
-        # graph starts afresh (a lost sample cannot be sent again: the filter has moved on)
-        for attempt in range(3):
+        # A first sample sent right after discovery can be lost on a loaded machine (the
+        # subscriber side matches later than this side sees it); then the graph starts afresh
+        # (a lost sample cannot be sent again: the filter has moved on), each time waiting
+        # longer for the far side to match. Seen in CI beside a benchmark: three restarts
+        # with the same 1 s wait all lost it.
+        for attempt in range(5):
             joints, sim, veh, first = _run_downstream(node, executor, domain, tmp_path,
                                                       messages, attempt)
             if first:
                 break
-        assert first, 'the first sample never came through the graph, three times'
+        assert first, 'the first sample never came through the graph, five times'
     finally:
         executor.shutdown()
         node.destroy_node()
@@ -143,7 +146,7 @@ def _run_downstream(node, executor, domain, tmp_path, messages, attempt):
             20.0)
         assert ready, f'graph incomplete; alive: {graph.alive()}'
         # matched here need not mean matched there yet
-        _spin_until(executor, lambda: False, 1.0)
+        _spin_until(executor, lambda: False, 1.0 + 2.0 * attempt)
         for i, msg in enumerate(messages):
             before = min(len(joints), len(sim), len(veh))
             pub.publish(msg)
