@@ -48,7 +48,7 @@ from washout_ros.core.config import default_config_path  # noqa: E402
 from washout_ros.nodes.common import make_executor  # noqa: E402
 from washout_ros.nodes.processes import (  # noqa: E402
     DOWNSTREAM,
-    downstream_ready,
+    DownstreamWatch,
     GraphProcesses,
     unique_domain_id,
 )
@@ -95,6 +95,7 @@ def run_rate(rate_hz, duration_s, domain_id, log_dir, method='classical'):
     rclpy.init(context=ctx, domain_id=domain_id)
     node = rclpy.create_node('live_graph_bench', context=ctx)
     rec = Recorder(node)
+    watch = DownstreamWatch(node)
     executor = make_executor(ctx)
     executor.add_node(node)
     stop = threading.Event()
@@ -106,8 +107,10 @@ def run_rate(rate_hz, duration_s, domain_id, log_dir, method='classical'):
     thread = threading.Thread(target=spin, daemon=True)
     thread.start()
     params = {'*': {'rate_hz': float(rate_hz)},
+              # readers of vehicle/imu: the washout filter, the evaluator and this bench (which
+              # counts the samples sent from what it hears: a sample it missed is "lost")
               'vehicle_model': {'scenario': 'fig6', 'scenario_duration_s': float(duration_s),
-                                'start_after_subscribers': 2, 'start_delay_s': 0.5},
+                                'start_after_subscribers': 3, 'start_delay_s': 0.5},
               'washout_filter': {'method': method}}
     config = default_config_path()
     downstream = GraphProcesses(domain_id, config, params, executables=DOWNSTREAM,
@@ -118,8 +121,11 @@ def run_rate(rate_hz, duration_s, domain_id, log_dir, method='classical'):
     try:
         downstream.start()
         deadline = time.monotonic() + 30.0
-        while not downstream_ready(node, 1) and time.monotonic() < deadline:
+        while not watch.ready(1) and time.monotonic() < deadline:
             time.sleep(0.05)
+        if not watch.ready(1):
+            raise RuntimeError(f'the downstream graph never connected: {watch.missing(1)} '
+                               f'(logs in {log_dir})')
         source.start()
         deadline = time.monotonic() + duration_s + 30.0
         while not rec.finished and time.monotonic() < deadline:

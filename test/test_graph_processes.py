@@ -29,7 +29,7 @@ from washout_ros.core.washout import WashoutFilter
 from washout_ros.nodes.common import make_executor
 from washout_ros.nodes.processes import (
     DOWNSTREAM,
-    downstream_ready,
+    DownstreamWatch,
     EXECUTABLES,
     GraphProcesses,
     unique_domain_id,
@@ -94,9 +94,11 @@ def test_four_processes_equal_the_offline_core(graph):
     subs = [node.create_subscription(Imu, 'vehicle/imu', imu.append, DEEP),
             node.create_subscription(JointState, 'platform/joint_states', joints.append, DEEP),
             node.create_subscription(Imu, 'sensation/driver/simulator', sim.append, DEEP)]
-    ready = _spin_until(executor, lambda: downstream_ready(node, 1) and all(
+    watch = DownstreamWatch(node)
+    ready = _spin_until(executor, lambda: watch.ready(1) and all(
         s.get_publisher_count() > 0 for s in subs[1:]), 20.0)
-    assert ready, f'downstream graph incomplete; alive: {downstream.alive()}\n{_logs(logs)}'
+    assert ready, (f'downstream graph incomplete: {watch.missing(1)}; '
+                   f'alive: {downstream.alive()}\n{_logs(logs)}')
     source.start()
     n = int(round(DURATION_S * RATE_HZ)) + 1
     done = _spin_until(executor, lambda: len(joints) >= n and len(sim) >= n,

@@ -390,6 +390,28 @@ def test_washout_node_equals_the_offline_filter_and_drops_bad_samples(ros):
     assert values['dropped_not_finite'] == '1' and values['dropped_stamp_not_increasing'] == '1'
 
 
+def test_diagnostics_say_which_inputs_and_outputs_are_matched(ros):
+    node = _washout_node(ros, [Parameter('diagnostics_period_s', value=0.1)])
+    diags = ros.collect(DiagnosticArray, 'diagnostics')
+
+    def connections():
+        got = _diag_values(diags, 'washout_filter: connections')
+        return got and (got[1], got[2])
+
+    # nothing publishes vehicle/imu yet, nothing reads platform/pose
+    assert ros.spin_until(lambda: connections(), 3.0)
+    message, values = connections()
+    assert values['writers./vehicle/imu'] == '0' and values['readers./platform/pose'] == '0'
+    assert message == 'no publisher matched on /vehicle/imu'
+    assert not any('parameter_events' in k or 'diagnostics' in k for k in values)
+    pub = ros.helper.create_publisher(Imu, 'vehicle/imu', DEEP)
+    poses = ros.collect(PoseStamped, 'platform/pose')
+    assert ros.spin_until(lambda: connections()[1]['writers./vehicle/imu'] == '1'
+                          and connections()[1]['readers./platform/pose'] == '1', 10.0)
+    assert connections()[0] == 'a publisher matched on every input'
+    del pub, poses
+
+
 def _turning(stamps):
     f = np.tile([0.0, 0.0, G], (stamps.size, 1))
     w = np.tile([0.0, 0.0, 0.5], (stamps.size, 1))

@@ -33,7 +33,7 @@ from washout_ros.make_bags import write_imu_bag, write_scenario_bag
 from washout_ros.nodes.common import make_executor
 from washout_ros.nodes.processes import (
     DOWNSTREAM,
-    downstream_ready,
+    DownstreamWatch,
     GraphProcesses,
     unique_domain_id,
 )
@@ -86,17 +86,18 @@ def test_replay_equals_the_live_graph(bag, tmp_path):
     messages = [msg for _, msg, _ in read_messages(bag, ['vehicle/imu'])]
     n = len(messages)
     try:
-        # A first sample sent right after discovery can be lost on a loaded machine (the
-        # subscriber side matches later than this side sees it); then the graph starts afresh
-        # (a lost sample cannot be sent again: the filter has moved on), each time waiting
-        # longer for the far side to match. Seen in CI beside a benchmark: three restarts
-        # with the same 1 s wait all lost it.
-        for attempt in range(5):
-            joints, sim, veh, first = _run_downstream(node, executor, domain, tmp_path,
+        # The source starts once every link of the chain is matched at both ends, as the
+        # nodes themselves report it (DownstreamWatch): a sample sent before the far end has
+        # matched is lost to a best-effort reader. Should the first sample still not come
+        # through, the graph starts afresh (a lost sample cannot be sent again: the filter
+        # has moved on).
+        watch = DownstreamWatch(node)
+        for attempt in range(3):
+            joints, sim, veh, first = _run_downstream(node, executor, watch, domain, tmp_path,
                                                       messages, attempt)
             if first:
                 break
-        assert first, 'the first sample never came through the graph, five times'
+        assert first, 'the first sample never came through the graph, three times'
     finally:
         executor.shutdown()
         node.destroy_node()
@@ -123,7 +124,7 @@ def test_replay_equals_the_live_graph(bag, tmp_path):
         assert_allclose(csv_part, np.hstack([f, w]), rtol=0, atol=atol)
 
 
-def _run_downstream(node, executor, domain, tmp_path, messages, attempt):
+def _run_downstream(node, executor, watch, domain, tmp_path, messages, attempt):
     """One run of the downstream graph over ``messages`` in lockstep; returns the joint states,
     simulator and vehicle sensations, and whether the first sample came through."""
     joints, sim, veh = [], [], []
@@ -139,14 +140,13 @@ def _run_downstream(node, executor, domain, tmp_path, messages, attempt):
     subs = [node.create_subscription(JointState, 'platform/joint_states', joints.append, DEEP),
             node.create_subscription(Imu, 'sensation/driver/simulator', sim.append, DEEP),
             node.create_subscription(Imu, 'sensation/driver/vehicle', veh.append, DEEP)]
+    watch.heard.clear()          # what an earlier run's nodes said
     try:
         graph.start()
-        ready = _spin_until(executor, lambda: downstream_ready(node, 1) and all(
+        ready = _spin_until(executor, lambda: watch.ready(1, source_readers=True) and all(
             s.get_publisher_count() > 0 for s in subs) and pub.get_subscription_count() >= 2,
             20.0)
-        assert ready, f'graph incomplete; alive: {graph.alive()}'
-        # matched here need not mean matched there yet
-        _spin_until(executor, lambda: False, 1.0 + 2.0 * attempt)
+        assert ready, f'graph incomplete: {watch.missing(1, True)}; alive: {graph.alive()}'
         for i, msg in enumerate(messages):
             before = min(len(joints), len(sim), len(veh))
             pub.publish(msg)

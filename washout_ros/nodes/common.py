@@ -92,7 +92,8 @@ __all__ = [
     'washout_specs', 'cueing_specs', 'platform_specs', 'OPTIONAL_DOUBLE_ARRAY',
     'ShutdownSignals',
     'init_or_exit', 'with_default_params', 'report_undeclared', 'parameter_help',
-    'print_help_if_asked', 'ConfigConsensus', 'EXIT_CONFIG', 'ros_arguments',
+    'print_help_if_asked', 'ConfigConsensus', 'connections_status', 'EXIT_CONFIG',
+    'ros_arguments',
     'check_params_file', 'params_file_problem', 'rcl_reason', 'watch_garbage_collection',
     'Throttle', 'prime_logging',
     'nice_spec', 'apply_nice', 'node_factory',
@@ -615,6 +616,34 @@ class ConfigConsensus:
         values = dict(self.own)
         values['disagreements'] = len(self.disagreements)
         return (f'{self._name}: configuration', level, message, 'washout_ros', values)
+
+
+def connections_status(node):
+    """What ``node``'s own endpoints are matched with: a status for ``diagnostics``.
+
+    Values ``readers.<topic>`` (subscriptions matched with each of its publishers) and
+    ``writers.<topic>`` (publishers matched with each of its subscriptions), fully resolved
+    topic names, ``diagnostics`` and ``/parameter_events`` left out. A graph seen from a third
+    node (``ros2 topic info``) only says that both ends exist; whether *they* have found each
+    other (DDS discovery is per pair, and a best-effort reader loses what a writer sent before
+    the match) only the two ends know. Tests and benchmarks wait for this before they start a
+    source (:class:`washout_ros.nodes.processes.DownstreamWatch`); a user reads why a topic is
+    silent.
+    """
+    skip = {node.resolve_topic_name('diagnostics'), '/parameter_events'}
+    values, idle = {}, []
+    for pub in node.publishers:
+        if pub.topic_name not in skip:
+            values[f'readers.{pub.topic_name}'] = pub.get_subscription_count()
+    for sub in node.subscriptions:
+        if sub.topic_name not in skip:
+            count = sub.get_publisher_count()
+            values[f'writers.{sub.topic_name}'] = count
+            if count == 0:
+                idle.append(sub.topic_name)
+    message = ('no publisher matched on ' + ', '.join(idle)) if idle else \
+        'a publisher matched on every input'
+    return (f'{node.get_name()}: connections', 'ok', message, 'ros_graph', values)
 
 
 # ------------------------------------------------------------------------------------------

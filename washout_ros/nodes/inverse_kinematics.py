@@ -92,6 +92,7 @@ from washout_ros.nodes import markers
 from washout_ros.nodes.common import (
     COMMAND_OUT_QOS,
     ConfigConsensus,
+    connections_status,
     declare,
     DropCounter,
     LOW_RATE_QOS,
@@ -376,7 +377,7 @@ class InverseKinematicsNode(Node):
         self._diag_pub.publish(cv.diagnostic_array(
             stamp, [(f'{self.get_name()}: actuator limits', level,
                      '; '.join(parts) or 'within limits', 'stewart_platform', values),
-                    self._consensus.status()]))
+                    self._consensus.status(), connections_status(self)]))
         if reset:
             self._reset_period()
 

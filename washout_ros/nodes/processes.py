@@ -15,7 +15,7 @@ import sys
 import time
 
 __all__ = ['GraphProcesses', 'EXECUTABLES', 'DOWNSTREAM', 'executable_command',
-           'unique_domain_id', 'downstream_ready']
+           'unique_domain_id', 'DownstreamWatch']
 
 #: The graph, in the order of the chain.
 EXECUTABLES = ('vehicle_model', 'washout_filter', 'inverse_kinematics', 'sensation_evaluator')
@@ -23,20 +23,75 @@ EXECUTABLES = ('vehicle_model', 'washout_filter', 'inverse_kinematics', 'sensati
 DOWNSTREAM = EXECUTABLES[1:]
 
 
-def downstream_ready(node, extra_joint_state_readers=0):
-    """Whether ``node`` sees the downstream graph complete: every endpoint of the washout
-    filter, the inverse kinematics and the sensation evaluator on the chain's topics.
+class DownstreamWatch:
+    """Whether the downstream graph is complete, as ``node`` sees it and as its nodes say.
 
     A DDS participant that misses another's first announcements finds it only at the next
-    periodic one (seconds later), so a source started together with its readers can lose its
-    first samples; a test or benchmark starts ``vehicle_model`` once this holds.
+    periodic one (seconds later), and discovery is per pair: that ``node`` sees every endpoint
+    does not mean the washout filter's publisher has found the inverse kinematics' reader, and a
+    best-effort reader loses what was sent before that. So this listens to the nodes' own
+    ``<node>: connections`` statuses on ``diagnostics``
+    (:func:`washout_ros.nodes.common.connections_status`), and :meth:`ready` holds once every
+    link of the chain is matched at both ends. A test or benchmark starts ``vehicle_model`` (or
+    its own source of ``vehicle/imu``) once it holds; the source's own link is its business
+    (``vehicle_model`` waits for ``start_after_subscribers``).
     """
-    return (node.count_subscribers('vehicle/imu') >= 2
-            and node.count_publishers('platform/pose') >= 1
-            and node.count_subscribers('platform/pose') >= 1
-            and node.count_publishers('platform/joint_states') >= 1
-            and node.count_subscribers('platform/joint_states') >= 1 + extra_joint_state_readers
-            and node.count_publishers('sensation/fidelity') >= 1)
+
+    #: ``{node: {endpoint: count}}``: the links between the downstream nodes, at both ends.
+    LINKS = {'washout_filter': {'readers./platform/pose': 1},
+             'inverse_kinematics': {'writers./platform/pose': 1,
+                                    'readers./platform/joint_states': 1},
+             'sensation_evaluator': {'writers./platform/joint_states': 1}}
+
+    def __init__(self, node):
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        from washout_ros.nodes.common import LOW_RATE_QOS
+
+        self._node = node
+        #: the latest ``connections`` values heard from each node
+        self.heard = {}
+        self._sub = node.create_subscription(DiagnosticArray, 'diagnostics', self._on_diagnostics,
+                                             LOW_RATE_QOS)
+
+    def _on_diagnostics(self, msg):
+        from washout_ros import conversions as cv
+
+        for name, values in cv.diagnostic_values(msg):
+            if name.endswith(': connections'):
+                self.heard[name.split(':', 1)[0]] = values
+
+    def missing(self, extra_joint_state_readers=0, source_readers=False):
+        """The links not (yet) matched, as ``node: endpoint`` texts; empty when ready.
+
+        ``extra_joint_state_readers``: readers of ``platform/joint_states`` besides the
+        evaluator (a test's own subscription). ``source_readers``: the washout filter and the
+        evaluator must also have matched a publisher of ``vehicle/imu`` (a test that publishes
+        it itself).
+        """
+        n = self._node
+        out = []
+        if not (n.count_subscribers('vehicle/imu') >= 2
+                and n.count_publishers('platform/joint_states') >= 1
+                and n.count_subscribers('platform/joint_states') >= 1 + extra_joint_state_readers
+                and n.count_publishers('sensation/fidelity') >= 1):
+            out.append(f'{n.get_name()}: graph endpoints')
+        for name, links in self.LINKS.items():
+            links = dict(links)
+            if name == 'inverse_kinematics':
+                links['readers./platform/joint_states'] += extra_joint_state_readers
+            if source_readers and name != 'inverse_kinematics':
+                links['writers./vehicle/imu'] = 1
+            got = self.heard.get(name, {})
+            out += [f'{name}: {key}' for key, count in links.items()
+                    if int(got.get(key, 0)) < count]
+        return out
+
+    def ready(self, extra_joint_state_readers=0, source_readers=False):
+        return not self.missing(extra_joint_state_readers, source_readers)
+
+    def destroy(self):
+        self._node.destroy_subscription(self._sub)
 
 
 def executable_command(name):

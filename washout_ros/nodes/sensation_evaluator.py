@@ -59,6 +59,7 @@ from washout_ros.core.platform import forward_kinematics, LEG_NAMES
 from washout_ros.core.washout import STANDARD_GRAVITY
 from washout_ros.nodes.common import (
     ConfigConsensus,
+    connections_status,
     declare,
     DropCounter,
     LOW_RATE_QOS,
@@ -327,7 +328,7 @@ class SensationEvaluatorNode(Node):
             f'{self.get_name()}: inputs', level, f'{dropped} messages dropped in all',
             'sensation_evaluator', {'samples': self.samples, 'dropped': dropped,
                                     'restarts': self.restarts, **self._drops.as_values()}),
-            self._consensus.status()]))
+            self._consensus.status(), connections_status(self)]))
 
 
 def main(args=None):

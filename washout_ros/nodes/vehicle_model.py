@@ -37,6 +37,7 @@ from washout_ros.core.vehicle import VehicleModel, VehicleParameters
 from washout_ros.nodes.common import (
     COMMAND_QOS,
     ConfigConsensus,
+    connections_status,
     declare,
     LOW_RATE_QOS,
     run,
@@ -236,7 +237,7 @@ class VehicleModelNode(Node):
         stamp = self.get_clock().now().nanoseconds
         self._diag_pub.publish(cv.diagnostic_array(
             stamp, [(f'{self.get_name()}: vehicle motion', 'ok', message, 'vehicle', values),
-                    self._consensus.status()]))
+                    self._consensus.status(), connections_status(self)]))
 
 
 def main(args=None):

@@ -76,6 +76,7 @@ from washout_ros.core.mpc import MpcCueing
 from washout_ros.core.safety import DEFAULT_MAX_GAP_S
 from washout_ros.nodes.common import (
     ConfigConsensus,
+    connections_status,
     cueing_specs,
     declare,
     DropCounter,
@@ -383,7 +384,7 @@ class WashoutFilterNode(Node):
                                 if k in _SHARED})
         self._diag_pub.publish(cv.diagnostic_array(
             stamp, [(f'{self.get_name()}: washout', level, message, 'washout_filter',
-                     values_), self._consensus.status()]))
+                     values_), self._consensus.status(), connections_status(self)]))
 
 
 def main(args=None):
