@@ -108,13 +108,16 @@
     # is normalised to 1 at the common washout position (cabin.platform_centre_m); see the
     # module docstring for the definitions and the repairs of the paper's loose ends.
     optimizer:
-      search_lower_m: [-1.3, -1.0, -1.3]   # search box for r_w, metres from the CG
-      search_upper_m: [1.7, 1.0, 1.7]
+      # search box for r_w: not set, so the cabin (the platform centre and every head, grown
+      # by the platform radius; FitnessSettings.box). search_lower_m / search_upper_m
+      # ([x, y, z], metres from the CG) set one.
       weight_usage: 1.0                    # actuator usage (time mean of sum |l_i - l_0|)
-      weight_correlation: 1.0              # 1 / max(r, min_correlation)
+      weight_correlation: 1.0              # 2 - r: the tangent of the paper's 1 / r at r = 1
       weight_mse: 1.0                      # MSE of perceived specific force (eq. 6)
       angular_weight: 0.0                  # (m/s^2)^2 per (rad/s)^2 of angular-velocity MSE
-      min_correlation: 0.05                # guard of the 1/r term (r <= 0)
+      flat_tolerance: 0.001                # a coordinate moving F by less (share of F at the
+                                           # common position) is held at the common position
+      sensitivity_step: 0.05               # probe step, share of the box width
       penalty_actuator: 0.01               # m: inverse barrier on commanded lengths (eqs. 7-8)
       penalty_sensation: 0.01              # n: inverse barrier on eq. 11 (multi-occupant)
       penalty_infeasible: 1000000.0        # scale of the value outside any constraint

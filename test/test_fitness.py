@@ -20,6 +20,7 @@ from washout_ros.core.fitness import (
     WashoutFitness,
 )
 from washout_ros.core.lti import ContinuousSystem, DiscretizationCache, ss_run
+from washout_ros.core.optimize import minimize, settle
 from washout_ros.core.platform import leg_lengths
 from washout_ros.core.scenarios import make_scenario
 from washout_ros.core.vestibular import VestibularModel
@@ -75,8 +76,7 @@ def by_hand(config, traj, x, name, m=0.01):
     u0, f0, r0, _ = figures(config.platform_centre_m)
     u, f, r, s = figures(x)
     assert np.all(s > 0.0)
-    assert min(r0, r) > FitnessSettings().min_correlation   # 1/r here has no guard
-    return u / u0 + (1.0 / r) / (1.0 / r0) + f / f0 + m * np.sum(1.0 / s - 1.0)
+    return u / u0 + (2.0 - r) / (2.0 - r0) + f / f0 + m * np.sum(1.0 / s - 1.0)
 
 
 def test_fitness_equals_hand_computation_from_simulate(single, fig6):
@@ -223,7 +223,49 @@ def test_sum_and_worst_over_trajectories(fig6):
 def test_config_group_is_read(spaag):
     s = load_fitness_settings(default_config_path('spaag.yaml'))
     assert s.mode == 'multi' and s.q_master == 0.85 and s.q_other == 0.75
-    assert_allclose(s.search_upper_m, [2.8, 1.0, 1.5])
+    assert s.search_lower_m is None and s.search_upper_m is None    # the cabin
+
+
+def test_default_search_box_is_the_cabin(spaag):
+    # the crew's heads in the vehicle frame (centre + head) and the centre, grown by the
+    # platform radius of the configured geometry (from_radii: 0.7 m), written out by hand
+    heads = np.array([[0.8, 0.0, 0.0], [2.2, 0.5, 0.75], [-0.2, -0.45, 1.35],
+                      [0.2, 0.45, 1.15]])
+    lower, upper = FitnessSettings().box(spaag)
+    assert_allclose(lower, heads.min(0) - 0.7, atol=1e-12)
+    assert_allclose(upper, heads.max(0) + 0.7, atol=1e-12)
+    lower, upper = FitnessSettings().box(load_config())
+    assert_allclose(lower, [-0.5, -0.7, -1.0], atol=1e-12)
+    assert_allclose(upper, [0.9, 0.7, 1.25], atol=1e-12)
+    # a box in the config wins
+    lower, upper = FitnessSettings(search_lower_m=[-1, -1, -1], search_upper_m=[1, 1, 1]).box(
+        spaag)
+    assert_allclose(lower, -1.0)
+    assert_allclose(upper, 1.0)
+
+
+def test_correlation_term_is_smooth_and_falls_with_the_correlation():
+    # combine() on hand-made raw metrics: R = (2 - r) / (2 - r_common), across r = 0.05 (where
+    # the old guarded 1 / max(r, 0.05) had its cliff) and below 0 (where it was flat)
+    s = FitnessSettings()
+    r = np.linspace(-0.6, 0.95, 32)
+    n = r.size
+    raw = {'usage': np.ones(n), 'margins': np.full((n, 12), 0.5),
+           'driver': {'mse_f': np.ones(n), 'mse_w': np.ones(n), 'corr_f': r}}
+    common = {'usage': 1.0, 'margins': np.full(12, 0.5),
+              'driver': {'mse_f': 1.0, 'mse_w': 1.0, 'corr_f': -0.12}}
+    _, terms = combine(raw, common, s, 'single', ('driver',), 'driver', 0.45)
+    assert_allclose(terms['correlation'], (2.0 - r) / 2.12, rtol=1e-12)
+    assert np.all(np.diff(terms['correlation']) < 0.0)
+    # near r = 1 it is the paper's 1 / r to first order: value and slope
+    common['driver']['corr_f'] = 0.96
+    raw['driver']['corr_f'] = np.array([0.96, 0.97])
+    _, terms = combine({**raw, 'usage': np.ones(2), 'margins': np.full((2, 12), 0.5),
+                        'driver': {**raw['driver'], 'mse_f': np.ones(2)}}, common, s, 'single',
+                       ('driver',), 'driver', 0.45)
+    paper = (1.0 / 0.97) / (1.0 / 0.96)
+    assert terms['correlation'][0] == 1.0
+    assert abs(terms['correlation'][1] - paper) < 0.1 * (1.0 - paper)    # second order: 7 %
 
 
 def test_bad_inputs_raise(spaag, fig6):
@@ -390,3 +432,56 @@ def test_terms_follow_simulate_where_the_limits_cut(kind):
     assert_allclose(f[0], fit.reference(x), rtol=1e-9)
     if kind == 'rate':      # commanded lengths inside: a finite fitness to compare in full
         assert terms['barrier'][0] < 1.0
+
+
+def test_settled_optimum_holds_what_the_motion_cannot_determine_and_is_not_the_box():
+    # fig6 is pure surge and pitch: with w = (0, w_y, 0), eq. 5's w x r, w x (w x r) and
+    # dw/dt x r have no term in r_y, so the fitness is flat in y (exactly) and y must come back
+    # at the common position, whatever the swarm ended at. On the lane change, with the
+    # shipped tuning, the optimum lies a few cm behind the cabin's rear wall (x = -0.5 m): in
+    # the cabin box it is reported on that wall, and in boxes grown by 1 and 3 m it is the same
+    # interior point. (With the classical code defaults the fitness keeps falling forward:
+    # test_a_fitness_that_runs_to_the_wall_is_reported_there.)
+    config = load_shipped_config()
+    s = load_fitness_settings()
+    for name in ('fig6', 'lane_change'):
+        sc = make_scenario(name, 50.0)
+        fit = WashoutFitness(config, [(sc.t, sc.specific_force, sc.angular_velocity)],
+                             settings=s)
+        found = []
+        for grow in (0.0, 1.0, 3.0):
+            lo, hi = fit.lower - grow, fit.upper + grow
+            r = minimize(fit, lo, hi, swarm_size=20, max_iter=30, max_evals=600, seed=1)
+            st = settle(fit, r.x, lo, hi, fit.common_position_m, s.flat_tolerance,
+                        s.sensitivity_step)
+            found.append(st)
+            assert st.fun < fit(fit.common_position_m[None])[0]
+        if name == 'fig6':
+            assert all(st.held.tolist() == [False, True, False] for st in found)
+            assert all(st.x[1] == fit.common_position_m[1] for st in found)
+            assert all(st.sensitivity[1] < 1e-12 for st in found)
+        else:
+            assert found[0].on_bound == ['lower', '', ''] and found[0].x[0] == fit.lower[0]
+            for st in found[1:]:
+                assert st.on_bound == ['', '', ''] and not st.held.any()
+            # x is shallow there (sensitivity about 1.3e-3): the same point within 5 cm
+            assert_allclose(found[1].x, found[2].x, atol=0.05)
+            assert -0.7 < found[1].x[0] < fit.lower[0]
+
+
+def test_a_fitness_that_runs_to_the_wall_is_reported_there():
+    # The lane change with the classical code defaults (r = -0.35 at the common position): the
+    # fitness falls as the washout position moves forward, out of any box (the cabin's front
+    # wall at x = 0.9 m, and 1.9 m for the cabin grown by 1 m), under the paper's guarded 1/r
+    # and under 2 - r alike. The optimum is where the box stopped it, and says so.
+    config = load_config()
+    s = load_fitness_settings()
+    sc = make_scenario('lane_change', 50.0)
+    fit = WashoutFitness(config, [(sc.t, sc.specific_force, sc.angular_velocity)], settings=s)
+    for grow in (0.0, 1.0):
+        lo, hi = fit.lower - grow, fit.upper + grow
+        r = minimize(fit, lo, hi, swarm_size=20, max_iter=30, max_evals=600, seed=1)
+        st = settle(fit, r.x, lo, hi, fit.common_position_m, s.flat_tolerance,
+                    s.sensitivity_step)
+        assert st.on_bound[0] == 'upper' and st.x[0] == hi[0]
+        assert st.on_bound[1:] == ['', '']

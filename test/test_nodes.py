@@ -391,7 +391,7 @@ def test_washout_node_equals_the_offline_filter_and_drops_bad_samples(ros):
 
 
 def test_diagnostics_say_which_inputs_and_outputs_are_matched(ros):
-    node = _washout_node(ros, [Parameter('diagnostics_period_s', value=0.1)])
+    _washout_node(ros, [Parameter('diagnostics_period_s', value=0.1)])
     diags = ros.collect(DiagnosticArray, 'diagnostics')
 
     def connections():

@@ -5,7 +5,7 @@ import pytest
 
 from washout_ros.core import optimize
 from washout_ros.core.errors import ConfigError, InputError
-from washout_ros.core.optimize import adaptive_inertia, logistic_map, minimize
+from washout_ros.core.optimize import adaptive_inertia, logistic_map, minimize, settle
 
 METHODS = ['pso', 'acpso', 'acpso-paper']
 LOWER = np.array([-1.0, -2.0, 0.0])
@@ -361,3 +361,36 @@ def test_default_acpso_refined_point_becomes_a_personal_best(monkeypatch):
     res = minimize(sphere, LOWER, UPPER, max_iter=20, seed=3)
     assert len(seen) == 20 and np.mean(seen) > 0.5
     assert res.fun < 1e-4
+
+
+def test_settle_holds_a_flat_coordinate_and_reports_a_wall():
+    # F = 1 + (x0 - 0.3)^2 + 1e-6 x1 + (x2 - 5)^2 on [-1, 1]^3: x1 barely matters (1e-6 per
+    # unit against F(0) = 26.09: below the 1e-3 tolerance), x2 wants to leave the box
+    lo, hi = -np.ones(3), np.ones(3)
+    calls = []
+
+    def f(X):
+        calls.append(len(X))
+        return 1.0 + (X[:, 0] - 0.3) ** 2 + 1e-6 * X[:, 1] + (X[:, 2] - 5.0) ** 2
+
+    x = np.array([0.3, 0.77, 1.0])
+    got = settle(f, x, lo, hi, np.zeros(3), tolerance=1e-3, step=0.05)
+    assert got.nfev == sum(calls) == 3 * 3 + 2 + 1
+    assert got.held.tolist() == [False, True, False]
+    assert got.x.tolist() == [0.3, 0.0, 1.0]
+    assert got.on_bound == ['', '', 'upper']
+    f0 = f(np.zeros((1, 3)))[0]
+    # the largest change is at the reference probe: x0 0.3 away (0.09), x2 1 away (25 - 16)
+    assert got.sensitivity[0] == pytest.approx(0.09 / f0, rel=1e-9)
+    assert got.sensitivity[1] == pytest.approx(0.77e-6 / f0, rel=1e-6)
+    assert got.sensitivity[2] == pytest.approx(9.0 / f0, rel=1e-9)   # at the reference x2 = 0
+    assert got.fun == pytest.approx(f(got.x[None])[0]) and got.fun_before == f(x[None])[0]
+    # nothing flat, nothing on a wall: the optimum is returned as found
+    inner = settle(lambda X: ((X - 0.5) ** 2).sum(1), np.full(3, 0.5), lo, hi, np.zeros(3),
+                   tolerance=1e-3)
+    assert not inner.held.any() and inner.on_bound == ['', '', '']
+    assert inner.x.tolist() == [0.5] * 3
+    # an infeasible probe makes its coordinate sensitive, never held
+    wall = settle(lambda X: np.where(X[:, 0] > 0.55, np.inf, 1.0), np.full(3, 0.5), lo, hi,
+                  np.zeros(3), tolerance=1e-3)
+    assert wall.held.tolist() == [False, True, True] and wall.sensitivity[0] == np.inf

@@ -15,6 +15,7 @@ import tempfile
 import time
 
 import numpy as np
+from numpy.testing import assert_allclose
 import pytest
 import rclpy
 from rclpy.context import Context
@@ -22,6 +23,8 @@ from rclpy.parameter_client import AsyncParameterClient
 import yaml
 
 from washout_ros.core import config as cfg
+from washout_ros.core.chain import load_config
+from washout_ros.core.fitness import FitnessSettings
 from washout_ros.make_bags import write_scenario_bag
 from washout_ros.nodes.common import make_executor
 from washout_ros.nodes.processes import GraphProcesses, unique_domain_id
@@ -92,11 +95,22 @@ def test_optimizer_sets_the_running_filter(bags, tmp_path):
     best = doc['history_best']
     assert len(best) == 4 and all(b >= a for a, b in zip(best[1:], best))
     assert doc['bags'] == bags and doc['aggregate'] == 'max'
-    # inside the configured search box
-    params = cfg.load_parameters(cfg.default_config_path())
-    assert doc['search_lower_m'] == params['optimizer.search_lower_m']
-    assert np.all(np.array(written) >= params['optimizer.search_lower_m'])
-    assert np.all(np.array(written) <= params['optimizer.search_upper_m'])
+    # inside the search box, which is the cabin (washout.yaml sets none)
+    lower, upper = FitnessSettings().box(load_config())
+    assert_allclose(doc['search_lower_m'], lower, atol=1e-12)
+    assert np.all(np.array(written) >= lower) and np.all(np.array(written) <= upper)
+    # settled: a sensitivity per coordinate, held ones at the common position, the optimum as
+    # found beside the one written
+    assert sorted(doc['sensitivity']) == ['x', 'y', 'z']
+    common = doc['common_washout_position_m']
+    for i, axis in enumerate('xyz'):
+        held = axis in doc['held_at_reference']
+        assert held == (doc['sensitivity'][axis] < 1e-3)
+        if held:
+            assert written[i] == common[i]
+        else:
+            assert written[i] == doc['optimum_as_found_m'][i]
+    assert 'sensitivity' in out.read_text()           # the YAML says it too
     # the best point is no worse than the common position
     assert doc['fitness'] <= doc['fitness_at_common_position']
 

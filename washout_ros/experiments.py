@@ -31,7 +31,7 @@ import numpy as np
 from washout_ros.core.chain import load_config, simulate
 from washout_ros.core.config import default_config_path
 from washout_ros.core.fitness import load_fitness_settings, WashoutFitness
-from washout_ros.core.optimize import minimize
+from washout_ros.core.optimize import minimize, settle
 from washout_ros.core.scenarios import make_scenario, scenario_names
 
 __all__ = ['main', 'run_experiments']
@@ -69,20 +69,24 @@ def run_experiments(out_dir, scenario='fig6', rate_hz=100.0, runs=10, iterations
     for mode, cfg_name in MODES:
         path = default_config_path(cfg_name)
         config = load_config(path)
-        fit = WashoutFitness(config, [traj], mode=mode, task=task,
-                             settings=load_fitness_settings(path))
+        settings = load_fitness_settings(path)
+        fit = WashoutFitness(config, [traj], mode=mode, task=task, settings=settings)
         t0 = time.perf_counter()
         entry = {'fit': fit, 'config': config}
         for method in ('pso', 'acpso'):
             entry[method] = _runs(fit, method, runs, iterations, swarm, seed)
         best = min(entry['acpso'] + entry['pso'], key=lambda r: r.fun)
         entry['best'] = best
+        # what the optimizer applies: coordinates the signal does not determine held at the
+        # common position (core.optimize.settle)
+        entry['settled'] = settle(fit, best.x, fit.lower, fit.upper, fit.common_position_m,
+                                  settings.flat_tolerance, settings.sensitivity_step)
         entry['common_sim'] = simulate(config, *traj, fit.common_position_m)
-        entry['optimal_sim'] = simulate(config, *traj, best.x)
+        entry['optimal_sim'] = simulate(config, *traj, entry['settled'].x)
         results[mode] = entry
         log(f'{mode}: {2 * runs} runs in {time.perf_counter() - t0:.1f} s, best F '
-            f'{best.fun:.6f} at {np.round(best.x, 4).tolist()} '
-            f'(common {fit.common_fitness():.6f})')
+            f'{best.fun:.6f} at {np.round(best.x, 4).tolist()}, settled '
+            f'{np.round(entry["settled"].x, 4).tolist()} (common {fit.common_fitness():.6f})')
 
     # Fig. 7: master's perceived surge specific force
     fig, axes = plt.subplots(1, 2, figsize=(11, 3.8), sharey=True)
@@ -170,17 +174,22 @@ def _write_table(out_dir, results, scenario, rate_hz, runs, iterations, swarm, s
                                 for m in ('pso', 'acpso')))
         lines.append('| ' + ' | '.join(cells) + ' |')
     lines += ['', '## Optimal against common washout position (master occupant)', '',
-              '| mode | master | common r_w | optimal r_w | F common | F optimal | '
+              'The optimal position as the optimizer applies it: the best of all runs, with the '
+              'coordinates the signal does not determine (sensitivity below '
+              '`optimizer.flat_tolerance`) held at the common position.', '',
+              '| mode | master | common r_w | optimal r_w | held | F common | F optimal | '
               'MSE f common | MSE f optimal | corr common | corr optimal | usage common (m) | '
-              'usage optimal (m) |', '|---|---|---|---|---|---|---|---|---|---|---|---|']
+              'usage optimal (m) |', '|---|---|---|---|---|---|---|---|---|---|---|---|---|']
     for mode, _ in MODES:
         e = results[mode]
         m = e['fit'].master
         mc, rc, uc = _fidelity(e['common_sim'], m)
         mo, ro, uo = _fidelity(e['optimal_sim'], m)
+        st = e['settled']
+        held = ', '.join(a for a, h in zip('xyz', st.held) if h) or '-'
         lines.append(f'| {mode} | {m} | {_vec(e["fit"].common_position_m)} | '
-                     f'{_vec(e["best"].x)} | {e["fit"].common_fitness():.5f} | '
-                     f'{e["best"].fun:.5f} | {mc:.5f} | {mo:.5f} | {rc:.5f} | {ro:.5f} | '
+                     f'{_vec(st.x)} | {held} | {e["fit"].common_fitness():.5f} | '
+                     f'{st.fun:.5f} | {mc:.5f} | {mo:.5f} | {rc:.5f} | {ro:.5f} | '
                      f'{uc:.5f} | {uo:.5f} |')
         e['change'] = (100 * (mo / mc - 1), 100 * (ro / rc - 1), 100 * (uo / uc - 1))
     lines += ['', 'Changes at the optimal position against the common one: ' + '; '.join(

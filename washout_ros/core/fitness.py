@@ -11,10 +11,16 @@ Terms (each normalised to 1 at the common washout position, the platform centre)
     *limited* lengths (what the platform does; Fig. 8), divided by its value at the common
     position (by the stroke if that is zero). The paper's ``sum |l_i|`` has no time aggregate
     and would be dominated by the neutral length (see ``fidelity.actuator_usage``).
-``R``  correlation: ``1 / max(r, r_min)`` of the combined (three-axis) correlation of perceived
-    specific force (Fig. 7 compares specific force), divided by the same at the common position.
-    The guard ``r_min`` (``optimizer.min_correlation``, default 0.05) keeps ``r <= 0`` finite and
-    large instead of negative or infinite (the paper's ``1/r`` changes sign there).
+``R``  correlation: ``2 - r`` of the combined (three-axis) correlation ``r`` of perceived
+    specific force (Fig. 7 compares specific force), divided by the same at the common
+    position. The paper's term is ``1 / r``, and ``2 - r`` is its tangent at ``r = 1``
+    (``1 / r = 1 - (r - 1) + O((r - 1)^2)``): the same value and slope where the correlation is
+    good, so the weights keep the paper's balance there, but no pole and no sign change at
+    ``r = 0`` (which the bundled lane change has at the common position); it lies in [1, 3]
+    and falls evenly with ``r``. The guarded ``1 / max(r, 0.05)`` this package used before was
+    flat for every ``r <= 0.05`` and fell off a cliff above: the swarm followed the cliff out
+    of the search box (issue 12). (``1 - r`` alone, normalised, would weigh a correlation of
+    0.96 -> 0.97 as a 25 % gain.)
 ``M``  MSE (eq. 6 per unit time, :mod:`~washout_ros.core.fidelity`) of perceived specific force,
     summed over the axes, plus ``angular_weight`` times the MSE of perceived angular velocity
     (default 0: the paper's Fig. 7 is specific force), divided by the same at the common position.
@@ -140,10 +146,12 @@ class FitnessSettings:
     Attributes
     ----------
     search_lower_m, search_upper_m : (3,) search box for ``r_w``, vehicle frame, m from the CG
-        [platform centre -/+ (1.5, 1.0, 1.0)]
+        [the cabin: :meth:`box`]
     weight_usage, weight_correlation, weight_mse : weights of U, R, M [1.0, 1.0, 1.0]
     angular_weight : (m/s^2)^2 per (rad/s)^2 of angular-velocity MSE added to M [0.0]
-    min_correlation : guard ``r_min`` of the 1/r term [0.05]
+    flat_tolerance : a coordinate whose probes change ``F`` by less than this share of ``F``
+        at the common position is held there (:func:`~washout_ros.core.optimize.settle`) [1e-3]
+    sensitivity_step : probe step, share of the search box's width per coordinate [0.05]
     penalty_actuator : ``m`` of the actuator barrier [0.01]
     penalty_sensation : ``n`` of the sensation barrier (multi) [0.01]
     penalty_infeasible : value scale outside any constraint [1e6]
@@ -158,7 +166,8 @@ class FitnessSettings:
     weight_correlation: float = 1.0
     weight_mse: float = 1.0
     angular_weight: float = 0.0
-    min_correlation: float = 0.05
+    flat_tolerance: float = 1e-3
+    sensitivity_step: float = 0.05
     penalty_actuator: float = 0.01
     penalty_sensation: float = 0.01
     penalty_infeasible: float = 1e6
@@ -173,7 +182,8 @@ class FitnessSettings:
     seed: int = 0
 
     _FLOATS = ('weight_usage', 'weight_correlation', 'weight_mse', 'angular_weight',
-               'min_correlation', 'penalty_actuator', 'penalty_sensation', 'penalty_infeasible',
+               'flat_tolerance', 'sensitivity_step', 'penalty_actuator',
+               'penalty_sensation', 'penalty_infeasible',
                'q_master', 'q_other')
     _INTS = ('max_evals', 'max_iter', 'swarm_size', 'seed')
 
@@ -191,9 +201,9 @@ class FitnessSettings:
             if not 0.0 < getattr(self, name) < 1.0:
                 raise ConfigError(f'optimizer.{name} must be strictly between 0 and 1 (the '
                                   f'paper: 0.85 master, 0.75 others), got {getattr(self, name)}')
-        if not 0.0 < self.min_correlation < 1.0:
-            raise ConfigError('optimizer.min_correlation must be in (0, 1), e.g. 0.05, got '
-                              f'{self.min_correlation}')
+        if not 0.0 < self.sensitivity_step <= 0.5:
+            raise ConfigError('optimizer.sensitivity_step must be in (0, 0.5] (a share of the '
+                              f'search box width), e.g. 0.05, got {self.sensitivity_step}')
         if self.penalty_infeasible <= 0.0:
             raise ConfigError('optimizer.penalty_infeasible must be > 0 (1e6 is a good default)')
         for name in self._INTS:
@@ -226,11 +236,25 @@ class FitnessSettings:
             a.setflags(write=False)
             object.__setattr__(self, name, a)
 
-    def box(self, centre):
-        """``(lower, upper)`` (3,) each; defaults around ``centre``. Raises on an empty box."""
-        c = np.asarray(centre, dtype=float)
-        lo = c - (1.5, 1.0, 1.0) if self.search_lower_m is None else self.search_lower_m
-        hi = c + (1.5, 1.0, 1.0) if self.search_upper_m is None else self.search_upper_m
+    def box(self, config):
+        """``(lower, upper)`` (3,) each, m from the CG; raises on an empty box.
+
+        Where ``search_lower_m`` / ``search_upper_m`` are not given: the cabin. That is the
+        bounding box of the platform centre (the common position) and every occupant's head
+        in the vehicle frame, grown on every side by the moving platform's radius (the largest
+        horizontal distance of its joints from its centre; 0.7 m for the bundled geometry): the
+        cabin stands on the platform, so its footprint reaches about that far from the centre,
+        and a washout position further from the crew than that is a point where no one sits,
+        whose lever arm turns the vehicle's rotations into translations no occupant feels
+        (the paper's premise is that the washout position is where the occupants are). The
+        bundled cabins: ``[-0.5, -0.7, -1.0] .. [0.9, 0.7, 1.25]`` (washout.yaml) and
+        ``[-0.9, -1.15, -0.7] .. [2.9, 1.2, 2.05]`` (spaag.yaml).
+        """
+        c = np.asarray(config.common_washout_position_m, dtype=float)
+        points = np.vstack([c] + [c + o.head_position_m for o in config.occupants])
+        margin = float(np.linalg.norm(config.platform.platform_joints_m[:, :2], axis=1).max())
+        lo = points.min(0) - margin if self.search_lower_m is None else self.search_lower_m
+        hi = points.max(0) + margin if self.search_upper_m is None else self.search_upper_m
         if not np.all(lo < hi):
             bad = [a for a, ok in zip('xyz', lo < hi) if not ok]
             raise ConfigError(f'search box is empty or inverted on {", ".join(bad)}: '
@@ -780,8 +804,9 @@ def combine(raw, common, settings, mode, names, master, stroke_m):
             return np.asarray(d['mse_f'])
         return np.asarray(d['mse_f']) + s.angular_weight * np.asarray(d['mse_w'])
 
-    def inv_r(d):
-        return 1.0 / np.maximum(np.asarray(d['corr_f']), s.min_correlation)
+    def r_ratio(d, c):
+        # the tangent of the paper's 1/r at r = 1, in [1, 3] (module docstring)
+        return (2.0 - np.asarray(d['corr_f'])) / (2.0 - float(c['corr_f']))
 
     def ratio(a, b):
         return a / b if b > 0.0 else np.where(a > 0.0, a / 1e-300, 1.0)
@@ -793,13 +818,13 @@ def combine(raw, common, settings, mode, names, master, stroke_m):
                        s.penalty_infeasible * (1.0 + np.sum(np.maximum(-margins, 0.0),
                                                             axis=1)))
     if mode == 'single':
-        r_term = inv_r(raw[master]) / inv_r(common[master])
+        r_term = r_ratio(raw[master], common[master])
         m_term = ratio(mse(raw[master]), mse(common[master]))
         total = (s.weight_usage * u_term + s.weight_correlation * r_term
                  + s.weight_mse * m_term + barrier)
         return total, {'usage': u_term, 'correlation': r_term, 'mse': m_term,
                        'barrier': barrier}
-    r_term = np.mean([inv_r(raw[nm]) / inv_r(common[nm]) for nm in names], axis=0)
+    r_term = np.mean([r_ratio(raw[nm], common[nm]) for nm in names], axis=0)
     m_term = ratio(mse(raw[master]), mse(common[master]))
     sens = np.zeros_like(u_term)
     feasible = np.ones_like(u_term, dtype=bool)
@@ -894,7 +919,7 @@ class WashoutFitness:
                                   'task whose master is in the list')
             self.names = (self.master,) + tuple(nm for nm in crew if nm != self.master)
         self.common_position_m = config.common_washout_position_m
-        self.lower, self.upper = s.box(self.common_position_m)
+        self.lower, self.upper = s.box(config)
         if isinstance(trajectories, tuple) and len(trajectories) == 3 and \
                 np.ndim(trajectories[0]) == 1:
             trajectories = [trajectories]

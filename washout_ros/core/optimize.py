@@ -53,7 +53,7 @@ from washout_ros.core.errors import ConfigError, InputError
 
 __all__ = [
     'METHODS', 'OptimizeResult', 'minimize', 'adaptive_inertia', 'logistic_map',
-    'linear_inertia', 'default_swarm_size',
+    'linear_inertia', 'default_swarm_size', 'Settled', 'settle',
 ]
 
 METHODS = ('acpso', 'acpso-paper', 'pso')
@@ -577,6 +577,97 @@ class _ACPSO(_Swarm):
 
 
 _CLASSES = {'pso': _PSO, 'acpso-paper': _PaperACPSO, 'acpso': _ACPSO}
+
+
+@dataclass
+class Settled:
+    """What a box-bounded optimum means (:func:`settle`).
+
+    Attributes
+    ----------
+    x : ndarray, shape (D,)
+        The optimum with every flat coordinate at the reference.
+    fun : float
+        Fitness at ``x``.
+    sensitivity : ndarray, shape (D,)
+        Per coordinate, the largest change of the fitness over its probes, as a share of
+        ``scale`` (``inf`` when a probe is infeasible).
+    held : ndarray of bool, shape (D,)
+        Coordinates held at the reference (sensitivity below the tolerance).
+    on_bound : list of str, length D
+        ``'lower'``, ``'upper'`` or ``''`` per coordinate of ``x``.
+    fun_before : float
+        Fitness at the optimum as found.
+    nfev : int
+        Evaluations spent here.
+    """
+
+    x: np.ndarray
+    fun: float
+    sensitivity: np.ndarray
+    held: np.ndarray
+    on_bound: list
+    fun_before: float
+    nfev: int
+
+    def as_dict(self, names=None):
+        names = names or [str(i) for i in range(self.x.size)]
+        return {'sensitivity': {n: float(v) for n, v in zip(names, self.sensitivity)},
+                'held_at_reference': [n for n, h in zip(names, self.held) if h],
+                'on_bound': {n: b for n, b in zip(names, self.on_bound) if b},
+                'fitness_as_found': float(self.fun_before), 'fitness': float(self.fun)}
+
+
+def settle(fitness, x, lower, upper, reference, tolerance, step=0.05, bound_tolerance=1e-3):
+    """Per-coordinate sensitivity of an optimum; flat coordinates held at ``reference``.
+
+    An optimiser always returns a value for every coordinate, also for one the fitness cannot
+    determine (a lateral coordinate on a manoeuvre with no lateral motion): the swarm ends
+    wherever its last random moves left it, differently on another CPU, and that value would be
+    applied as if it were optimal. So, per coordinate ``i``, three probes: ``x`` with ``x_i``
+    moved by ``-/+ step (upper_i - lower_i)`` (clipped to the box) and ``x`` with ``x_i`` at
+    ``reference_i``. The sensitivity is the largest ``|F(probe) - F(x)|`` over them, divided by
+    ``|F(reference)|`` (1 if that is 0). A coordinate whose sensitivity is below ``tolerance``
+    is held at ``reference_i``, and ``F`` is evaluated at the result (``3 D + 2`` evaluations in
+    one batch, plus one). Every coordinate of the result within ``bound_tolerance`` of the box
+    width from a wall is reported on that bound: the fitness would have gone further, so the
+    result is where the box, not the fitness, stopped it.
+
+    Returns :class:`Settled`.
+    """
+    lo, hi = _bounds(lower, upper)
+    x = np.asarray(x, dtype=float)
+    ref = np.asarray(reference, dtype=float)
+    d = lo.size
+    if x.shape != (d,) or ref.shape != (d,):
+        raise InputError(f'x and reference must have shape ({d},), got {x.shape} and '
+                         f'{ref.shape}')
+    width = hi - lo
+    rows = [x, ref]
+    for i in range(d):
+        for value in (x[i] - step * width[i], x[i] + step * width[i], ref[i]):
+            row = x.copy()
+            row[i] = min(max(value, lo[i]), hi[i])
+            rows.append(row)
+    f = np.asarray(fitness(np.array(rows)), dtype=float).reshape(-1)
+    f = np.where(np.isnan(f), np.inf, f)
+    f_x, f_ref = f[0], f[1]
+    scale = abs(f_ref) if np.isfinite(f_ref) and f_ref != 0.0 else 1.0
+    with np.errstate(invalid='ignore'):
+        change = np.abs(f[2:].reshape(d, 3) - f_x)
+    change = np.where(np.isfinite(change), change, np.inf)
+    sensitivity = change.max(axis=1) / scale
+    held = sensitivity < tolerance
+    out = np.where(held, ref, x)
+    nfev = len(rows)
+    fun = f_x
+    if held.any():
+        fun = float(np.asarray(fitness(out[None, :]), dtype=float).reshape(-1)[0])
+        nfev += 1
+    near = bound_tolerance * width
+    on_bound = ['lower' if out[i] - lo[i] <= near[i] else 'upper' if hi[i] - out[i] <= near[i]
+                else '' for i in range(d)]
+    return Settled(out, float(fun), sensitivity, held, on_bound, float(f_x), nfev)
 
 
 def default_swarm_size(dim):

@@ -14,14 +14,21 @@ option of the same name). Steps:
    ``platform centre +/- search_half_width_m``), printing the best fitness after every
    iteration. Options left at their "from the config" value (empty, 0, -1) take the
    ``optimizer.*`` parameter of the files. Over several bags the per-bag fitness values are
-   summed or the worst is taken (``aggregate``: ``sum`` or ``max``).
-3. Write ``output`` (default ``washout_position.yaml``): a ``ros__parameters`` file holding
+   summed or the worst is taken (``aggregate``: ``sum`` or ``max``). The box is the cabin
+   unless the files set one (:meth:`washout_ros.core.fitness.FitnessSettings.box`).
+3. Settle the optimum (:func:`washout_ros.core.optimize.settle`): per coordinate, how much the
+   fitness changes over a probe step; a coordinate that changes it by less than
+   ``optimizer.flat_tolerance`` of its value at the common position is held at the common
+   position (the motion does not determine it), and a coordinate on a wall of the box is
+   reported as such (printed with a WARNING, and in both files).
+4. Write ``output`` (default ``washout_position.yaml``): a ``ros__parameters`` file holding
    ``washout_position`` under ``/**``, usable as ``--params-file`` by the nodes and, after the
    configuration file, by ``washout_replay``; and ``history`` (default
    ``optimizer_history.json``): best and mean fitness per iteration, evaluations, seed,
-   method, result. Both are written atomically (temporary file, ``os.replace``). Ctrl-C during
+   method, result, per-coordinate sensitivity, held and on-bound coordinates and the optimum
+   as found. Both are written atomically (temporary file, ``os.replace``). Ctrl-C during
    the search (or SIGTERM) stops it and writes the best position found so far.
-4. Unless ``push`` is false, set ``washout_position`` on ``target_node`` through its parameter
+5. Unless ``push`` is false, set ``washout_position`` on ``target_node`` through its parameter
    service (:class:`rclpy.parameter_client.AsyncParameterClient`), then read it back and
    compare.
 
@@ -51,7 +58,7 @@ from washout_ros.bag import BagError, read_imu
 from washout_ros.core.chain import config_from_parameters, simulate
 from washout_ros.core.errors import ConfigError, WashoutError
 from washout_ros.core.fitness import fitness_settings, WashoutFitness
-from washout_ros.core.optimize import METHODS, minimize
+from washout_ros.core.optimize import METHODS, minimize, settle
 from washout_ros.nodes.common import (
     init_or_exit,
     params_file_problem,
@@ -62,8 +69,8 @@ from washout_ros.nodes.launcher import early_request
 from washout_ros.replay import atomic_write, load_merged_parameters
 
 __all__ = ['OPTIONS', 'AGGREGATES', 'make_fitness', 'optimise', 'push_position',
-           'write_result', 'main', 'EXIT_OK', 'EXIT_ERROR', 'EXIT_NO_NODE', 'EXIT_REFUSED',
-           'EXIT_INTERRUPTED']
+           'write_result', 'settle_position', 'settled_lines', 'main', 'EXIT_OK', 'EXIT_ERROR',
+           'EXIT_NO_NODE', 'EXIT_REFUSED', 'EXIT_INTERRUPTED']
 
 EXIT_OK, EXIT_ERROR, EXIT_NO_NODE, EXIT_REFUSED, EXIT_INTERRUPTED = 0, 1, 3, 4, 130
 #: ``aggregate`` option -> WashoutFitness's name
@@ -86,8 +93,7 @@ OPTIONS = {
     'swarm_size': (0, 'particles (0: optimizer.swarm_size)'),
     'seed': (-1, 'random seed (-1: optimizer.seed)'),
     'search_half_width_m': (0.0, 'half width of the search box around the platform centre, m '
-                                 '(0: optimizer.search_lower_m/upper_m, default centre -/+ '
-                                 '(1.5, 1.0, 1.0))'),
+                                 '(0: optimizer.search_lower_m/upper_m, default the cabin)'),
     'output': ('washout_position.yaml', 'result as a ros__parameters YAML'),
     'history': ('optimizer_history.json', 'fitness history as JSON'),
     'push': (True, 'set washout_position on target_node after the search'),
@@ -138,17 +144,54 @@ def fidelity_report(config, trajectories, names, position):
     return out
 
 
-def _yaml_text(position, comment):
+AXES = ('x', 'y', 'z')
+
+
+def settle_position(fitness, settings, result, lower, upper):
+    """The optimum as applied: :func:`~washout_ros.core.optimize.settle` about the common
+    position with the ``optimizer.flat_tolerance`` and ``sensitivity_step`` of ``settings``."""
+    return settle(fitness, result.x, lower, upper, fitness.common_position_m,
+                  settings.flat_tolerance, settings.sensitivity_step)
+
+
+def settled_lines(settled, lower, upper, tolerance):
+    """What the settled optimum means, in lines for the console and the YAML."""
+    lines = ['sensitivity (change of the fitness over a probe step, share of its value at the '
+             'common position): ' + ', '.join(f'{a} {v:.3g}' for a, v in
+                                               zip(AXES, settled.sensitivity))]
+    held = [a for a, h in zip(AXES, settled.held) if h]
+    if held:
+        lines.append(f'{", ".join(held)} held at the common position: the fitness changes by '
+                     f'less than {tolerance:g} of its value along it (the motion does not '
+                     'determine it)')
+    for i, side in enumerate(settled.on_bound):
+        if side:
+            wall = (lower if side == 'lower' else upper)[i]
+            lines.append(f'{AXES[i]} is on the {side} bound of the search box ({wall:.3f} m): '
+                         'the fitness would go further, so this is where the box stopped it; '
+                         'the box is the cabin unless optimizer.search_lower_m / '
+                         'search_upper_m set it')
+    return lines
+
+
+def _yaml_text(position, comments):
     x, y, z = (repr(float(v)) for v in position)
-    return (f'# {comment}\n/**:\n  ros__parameters:\n'
+    head = ''.join(f'# {c}\n' for c in comments)
+    return (f'{head}/**:\n  ros__parameters:\n'
             f'    washout_position: [{x}, {y}, {z}]\n')
 
 
-def write_result(result, output, history, info):
-    """Write the YAML and the JSON history atomically (see the module docstring)."""
-    atomic_write(output, _yaml_text(result.x, f'washout_ros optimizer: {info["summary"]}'))
-    doc = {**info, 'washout_position_m': [float(v) for v in result.x],
-           'fitness': float(result.fun), 'nfev': int(result.nfev), 'nit': int(result.nit),
+def write_result(result, settled, output, history, info, notes=()):
+    """Write the YAML and the JSON history atomically (see the module docstring).
+
+    The position written is the settled one (``settled.x``); the history keeps the optimum as
+    found beside it."""
+    atomic_write(output, _yaml_text(settled.x, [f'washout_ros optimizer: {info["summary"]}',
+                                                *notes]))
+    doc = {**info, 'washout_position_m': [float(v) for v in settled.x],
+           'optimum_as_found_m': [float(v) for v in result.x], **settled.as_dict(AXES),
+           'fitness': float(settled.fun), 'nfev': int(result.nfev + settled.nfev),
+           'nit': int(result.nit),
            'message': result.message, 'method': result.method, 'seed': result.seed,
            'history_best': [float(v) for v in result.history_best],
            'history_mean': [None if not np.isfinite(v) else float(v)
@@ -296,6 +339,8 @@ def _run(node):
     common = float(fitness(config.common_washout_position_m[None, :])[0])
     result = optimise(fitness, settings, lower, upper, progress)
     _INTERRUPTS.armed = False
+    settled = settle_position(fitness, settings, result, lower, upper)
+    notes = settled_lines(settled, lower, upper, settings.flat_tolerance)
     interrupted = 'interrupt' in result.message.lower() or _INTERRUPTS.count > 0
     info = {'bags': bags, 'topic': o('topic'), 'mode': settings.mode, 'task': settings.task,
             'aggregate': o('aggregate'), 'params_files': o('params_file'),
@@ -305,10 +350,12 @@ def _run(node):
             'fitness_at_common_position': common,
             'summary': f'{settings.method} over {", ".join(bags)} ({settings.mode}, '
                        f'{settings.task}); {result.message}'}
-    info['fidelity'] = fidelity_report(config, trajectories, bags, result.x)
-    write_result(result, o('output'), o('history'), info)
-    print(f'optimizer: best washout_position {np.round(result.x, 4).tolist()} m, fitness '
-          f'{result.fun:.6g} (common position: {common:.6g}); wrote {o("output")} and '
+    info['fidelity'] = fidelity_report(config, trajectories, bags, settled.x)
+    write_result(result, settled, o('output'), o('history'), info, notes)
+    for line in notes:
+        print(f'optimizer: {"WARNING " if "bound" in line else ""}{line}', flush=True)
+    print(f'optimizer: best washout_position {np.round(settled.x, 4).tolist()} m, fitness '
+          f'{settled.fun:.6g} (common position: {common:.6g}); wrote {o("output")} and '
           f'{o("history")}', flush=True)
     for bag, doc in info['fidelity'].items():
         for where in ('common', 'optimum'):
@@ -320,7 +367,7 @@ def _run(node):
         return EXIT_INTERRUPTED
     if not o('push'):
         return EXIT_OK
-    code, message = push_position(node, o('target_node'), result.x, o('service_timeout_s'))
+    code, message = push_position(node, o('target_node'), settled.x, o('service_timeout_s'))
     if _INTERRUPTS.count:
         print('optimizer: interrupted while pushing; the result is written', file=sys.stderr,
               flush=True)
