@@ -8,11 +8,19 @@ fitness beside the common position's, the coordinates held at the common positio
 ``optimizer.flat_tolerance``), those on a wall of the box, and the per-coordinate sensitivity.
 An optimum that moves when the box grows, or sits on a wall, is the box's, not the fitness's.
 
+Then the task-led model (eqs. 10-13) on the SPAAG scenarios whose stations feel different
+motion (``firing_halt``, ``hull_rocking``): the drive, command and fire optima, and each crew
+member's perceived specific-force MSE (from ``simulate()``) at each of them, beside the common
+position's. A task's master should be served best by that task's optimum.
+
 Ends with one line of ``name=value`` pairs: ``lane_change_shift_m`` (how far the single-occupant
 lane-change optimum moves when the box grows by 3 m), ``walls`` (rows with a coordinate on a
-wall), ``fig6_y_held`` (rows on fig6 whose y is held).
+wall), ``fig6_y_held`` (rows on fig6 whose y is held), and per task-led scenario
+``<scenario>_spread_m`` (largest distance between two tasks' optima) and
+``<scenario>_masters_served`` (how many of the three masters are served best by their own
+task's optimum).
 
-Run: ``python bench/settled_optimum.py`` (about 15 s).
+Run: ``python bench/settled_optimum.py`` (about 30 s).
 """
 
 import argparse
@@ -21,7 +29,7 @@ import time
 
 import numpy as np
 
-from washout_ros.core.chain import load_config
+from washout_ros.core.chain import load_config, simulate
 from washout_ros.core.config import default_config_path
 from washout_ros.core.fitness import load_fitness_settings, WashoutFitness
 from washout_ros.core.optimize import minimize, settle
@@ -73,8 +81,33 @@ def main(argv=None):
               f'{np.round(st.sensitivity, 4).tolist()} ({time.perf_counter() - t0:.1f} s)',
               flush=True)
     shift = np.linalg.norm(found[ROWS[3]] - found[ROWS[1]])
-    print(f'settled_optimum lane_change_shift_m={shift:.4f} walls={walls} '
-          f'fig6_y_held={fig6_held}')
+    pairs = [f'lane_change_shift_m={shift:.4f}', f'walls={walls}', f'fig6_y_held={fig6_held}']
+    config = load_config(default_config_path('spaag.yaml'))
+    tasks = ('drive', 'command', 'fire')
+    for scenario in ('firing_halt', 'hull_rocking'):
+        sc = make_scenario(scenario, args.rate_hz)
+        traj = (sc.t, sc.specific_force, sc.angular_velocity)
+        at = {'common': config.common_washout_position_m}
+        for task in tasks:
+            at[task] = run('spaag.yaml', scenario, 'multi', task, 0.0, args.rate_hz,
+                           args.seed)[1].x
+        mse = {where: simulate(config, *traj, x).fidelity for where, x in at.items()}
+        print(f'{scenario}: perceived specific-force MSE, (m/s^2)^2, of each crew member '
+              '(columns) at each optimum (rows)')
+        crew = [config.master(task) for task in tasks]
+        print(f'  {"at":8s} {"washout position, m":26s} ' + ' '.join(f'{n:>10s}' for n in crew))
+        for where, x in at.items():
+            print(f'  {where:8s} {str(np.round(x, 3).tolist()):26s} '
+                  + ' '.join(f'{mse[where][n].mse_specific_force:10.5f}' for n in crew))
+        served = sum(
+            all(mse[task][config.master(task)].mse_specific_force
+                <= mse[other][config.master(task)].mse_specific_force for other in tasks)
+            for task in tasks)
+        spread = max(np.linalg.norm(at[a] - at[b]) for a in tasks for b in tasks)
+        print(f'  masters served best by their own task\'s optimum: {served} of 3; optima '
+              f'up to {spread:.3f} m apart', flush=True)
+        pairs += [f'{scenario}_spread_m={spread:.3f}', f'{scenario}_masters_served={served}']
+    print('settled_optimum ' + ' '.join(pairs))
     return 0
 
 

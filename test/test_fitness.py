@@ -485,3 +485,29 @@ def test_a_fitness_that_runs_to_the_wall_is_reported_there():
                     s.sensitivity_step)
         assert st.on_bound[0] == 'upper' and st.x[0] == hi[0]
         assert st.on_bound[1:] == ['', '']
+
+
+def test_task_led_optima_differ_where_the_stations_feel_different_motion():
+    # firing_halt: the hull rocking after a stop, turret slews and bursts reach the driver
+    # (2.2 m ahead of the CG) and the commander (1.35 m above the platform centre) through
+    # different lever arms. The drive and command tasks then give optima some 0.3 m apart, and
+    # the driver and the commander are each served best (lowest perceived specific-force MSE,
+    # from simulate(), the independent chain) by their own task's optimum. (The gunner sits
+    # 0.45 m from the commander: the fire optimum serves the gunner 0.3 % worse than the
+    # command optimum does; README, "Task-led optima".)
+    spaag = load_shipped_config(default_config_path('spaag.yaml'))
+    s = load_fitness_settings(default_config_path('spaag.yaml'))
+    sc = make_scenario('firing_halt', 50.0)
+    traj = (sc.t, sc.specific_force, sc.angular_velocity)
+    optimum = {}
+    for task in ('drive', 'command'):
+        fit = WashoutFitness(spaag, [traj], 'multi', task, settings=s)
+        r = minimize(fit, fit.lower, fit.upper, swarm_size=20, max_iter=40, max_evals=800,
+                     seed=1)
+        optimum[task] = settle(fit, r.x, fit.lower, fit.upper, fit.common_position_m,
+                               s.flat_tolerance, s.sensitivity_step).x
+    assert np.linalg.norm(optimum['drive'] - optimum['command']) > 0.15
+    mse = {task: {n: simulate(spaag, *traj, x).fidelity[n].mse_specific_force
+                  for n in ('driver', 'commander')} for task, x in optimum.items()}
+    assert mse['drive']['driver'] < mse['command']['driver']
+    assert mse['command']['commander'] < mse['drive']['commander']

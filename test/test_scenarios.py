@@ -223,3 +223,32 @@ def test_held_out_manoeuvres_do_not_depend_on_the_sample_rate(name):
     for a, b in ((coarse.specific_force, fine.specific_force[::4]),
                  (coarse.angular_velocity, fine.angular_velocity[::4])):
         assert_allclose(a, b, rtol=0, atol=1e-3 * np.max(np.abs(b - b[0])))
+
+
+def test_firing_halt_is_consistent_rigid_hull_motion():
+    # Independent of the scenario's own integration: the hull's pitch and roll angles are the
+    # integrals of its body rates (first order), gravity appears through them, the bursts
+    # add their mean recoil, and the slews and the rocking have died out by the end.
+    sc = make_scenario('firing_halt', 1000.0)
+    t, f, w = sc.t, sc.specific_force, sc.angular_velocity
+    dt = np.diff(t)
+    angle = np.concatenate([np.zeros((1, 3)), np.cumsum(0.5 * (w[1:] + w[:-1]) * dt[:, None],
+                                                        axis=0)])
+    g = 9.80665
+    # the scenario starts as the vehicle stands: the hull dived by the braking (pitch 1.3 deg)
+    pitch0 = -f[0, 0] / g
+    assert 0.015 < pitch0 < 0.03 and abs(w[0, 1]) < 0.01
+    pitch = pitch0 + angle[:, 1]
+    recoil = -(f[:, 0] + g * pitch)
+    assert_allclose(f[:, 1], g * angle[:, 0], atol=1e-4)
+    assert_allclose(f[:, 2], g)
+    burst = (t >= 5.0) & (t < 6.0)
+    assert recoil[burst].mean() == pytest.approx(0.45, rel=0.02)
+    assert np.abs(recoil[(t > 1.0) & (t < 4.9)]).max() < 1e-3      # none outside the bursts
+    # rocking back after the stop: the pitch rate reaches 0.1 rad/s, the driver 2.2 m ahead of
+    # the CG gets about 2 m/s^2 of heave from it
+    assert 0.08 < np.abs(w[t < 2.0, 1]).max() < 0.15
+    assert np.abs(sc.angular_acceleration[t < 2.0, 1]).max() * 2.2 > 1.5
+    # a slew rocks the hull in yaw, and the hull stands still again at the end
+    assert np.abs(w[(t > 2.0) & (t < 5.0), 2]).max() > 0.02
+    assert np.abs(w[t > 19.0]).max() < 2e-3

@@ -37,6 +37,15 @@ vehicle's own pitch in Fig. 6, and neither do we).
 - ``hull_rocking``: the hull rocking at rest on its suspension (roll 0.8 Hz, pitch 1.1 Hz, yaw
   1.3 Hz, faded in over 2 s), gravity through the hull's attitude to first order: rotation cues
   with their lever arms and nothing else (used to test who sits at the washout position).
+- ``firing_halt``: a self-propelled anti-aircraft gun (the SPAAG cabin) at a firing halt, so
+  that its crew's stations feel different motion (:func:`firing_halt`): the hull rocks back
+  on its suspension after a hard stop; two turret slews rock the hull in yaw by
+  their reaction torque; a 1 s burst of two guns after each pushes the hull back and pitches
+  and rolls it (recoil at the trunnions high above the CG), with the 18 Hz ripple of the
+  rounds. A rotation reaches each station through its own lever arm: the
+  driver, 2.2 m ahead of the CG, feels the pitch as heave and the yaw as sway; the commander,
+  whose hatch is 1.35 m above the platform centre, feels the pitch as surge. Not used for
+  tuning.
 - ``fig6``: the same step plus a pitch angular acceleration of +2 deg/s^2 over 2-5.5 s,
   -2 deg/s^2 over 5.5-12.5 s and +2 deg/s^2 over 12.5-16 s (paper Fig. 6). The pitch rate is the
   exact integral: a triangle peaking at +/-7 deg/s, back to zero at 16 s. "Positive" is taken about
@@ -336,9 +345,92 @@ def motorway_rough(rate_hz=100.0, duration_s=20.0):
                   initial_speed=speed, rough=(11, 0.4, 0.0025, (1.0, 12.0), (1.0, 8.0)))
 
 
+def _hull_modes(t, u, freq_hz, damping):
+    """Hull angles, rates and angular accelerations (N, 3) of roll, pitch and yaw modes
+    ``a'' + 2 zeta omega a' + omega^2 a = u`` driven by ``u`` (N, 3) rad/s^2 from rest (exact
+    for ``u`` piecewise linear between samples: ``scipy.signal.lsim``)."""
+    from scipy.signal import lsim
+
+    angle, rate, acc = (np.zeros_like(u) for _ in range(3))
+    for k in range(3):
+        omega, zeta = 2.0 * np.pi * freq_hz[k], damping[k]
+        a = [[0.0, 1.0], [-omega ** 2, -2.0 * zeta * omega]]
+        _, y, _ = lsim((a, [[0.0], [1.0]], np.eye(2), np.zeros((2, 1))), u[:, k], t - t[0])
+        angle[:, k], rate[:, k] = y[:, 0], y[:, 1]
+        acc[:, k] = u[:, k] - 2.0 * zeta * omega * rate[:, k] - omega ** 2 * angle[:, k]
+    return angle, rate, acc
+
+
+def _pulse(t, start_s, duration_s):
+    """A raised-cosine pulse of unit area over [start, start + duration]."""
+    x = (t - start_s) / duration_s
+    return np.where((x >= 0.0) & (x <= 1.0), (1.0 - np.cos(2.0 * np.pi * x)) / duration_s, 0.0)
+
+
+def firing_halt(rate_hz=100.0, duration_s=20.0):
+    """A SPAAG stops hard, slews its turret and fires (module docstring).
+
+    Figures of a 47 t tracked SPAAG with two 35 mm guns (Gepard class, order of magnitude):
+
+    - the end of a stop from 10 m/s: the deceleration rose to 5 m/s^2 over 0.4 s and ended
+      when the vehicle stood, as the scenario starts (the stop itself runs in a
+      pre-roll). The braking moment (mass x CG height 1 m / pitch inertia 220 t m^2:
+      0.21 rad/s^2 per m/s^2) dived the hull on its suspension's pitch mode (1.1 Hz, damping
+      0.2: torsion bars) by about 1.3 deg, and its sudden end rocks it back;
+    - two slews, 60 deg to the left at 2 s and back at 9 s (turret angular acceleration
+      2 rad/s^2 at each end, raised-cosine pulses), of which 12 % reaches the hull as a reaction
+      (turret-to-hull yaw inertia ratio), through a yaw mode of the hull on its tracks (1.3 Hz,
+      damping 0.4);
+    - a 1 s burst after each slew (at 5 and 12 s), 18 rounds/s from the two guns: a mean recoil
+      of 0.45 m/s^2 on the standing hull, each round a 10 ms half-sine, with a nose-up pitch
+      moment from trunnions 1.6 m above the CG (0.35 rad/s^2 per m/s^2 of recoil) and a roll
+      moment of the guns' lateral offset (0.1 rad/s^2 per m/s^2; roll mode 0.8 Hz, damping
+      0.3).
+
+    Gravity follows the hull's attitude to first order, as in :func:`_rough_ground`. A rotation
+    reaches each station through its own lever arm.
+    """
+    t = _time(rate_hz, duration_s)
+    # the stop happens in a pre-roll of 2.2 s: the scenario starts as the vehicle stands, its
+    # hull rocking back (the braking before it is the platform's ordinary surge cue, the same
+    # at every station, which would swamp the stations' differences)
+    pre = 2.2
+    tp = np.concatenate([t[0] - pre + np.arange(int(round(pre * rate_hz))) / rate_hz, t])
+    decel = 5.0 * np.clip((tp + pre) / 0.4, 0.0, 1.0)
+    dt = np.diff(tp, prepend=tp[0])
+    speed = 10.0 - np.cumsum(decel * dt)
+    decel = np.where(speed > 0.0, decel, 0.0)            # standing: the brakes hold
+    slew = np.zeros(tp.size)
+    for start, angle_deg in ((2.0, 60.0), (9.0, -60.0)):
+        peak = 0.5                           # rad/s gained by a 0.5 s pulse of mean 1 rad/s^2
+        coast = max(abs(np.radians(angle_deg)) / peak - 0.5, 0.0)
+        slew += np.sign(angle_deg) * peak * 2.0 * (
+            _pulse(tp, start, 0.5) - _pulse(tp, start + 0.5 + coast, 0.5))
+    recoil = np.zeros(tp.size)
+    for start in (5.0, 12.0):
+        for k in range(18):
+            x = (tp - start - k / 18.0) / 0.01
+            recoil += np.where((x >= 0.0) & (x <= 1.0), np.sin(np.pi * x), 0.0)
+    recoil *= 0.45 / (18.0 * 0.02 / np.pi)   # a 10 ms half-sine has area 0.02 / pi
+    # roll, pitch (+: nose down, REP-103), yaw
+    u = np.column_stack([0.1 * recoil, 0.21 * decel - 0.35 * recoil, -0.12 * slew])
+    angle, rate, _ = _hull_modes(tp, u, (0.8, 1.1, 1.3), (0.3, 0.2, 0.4))
+    g = STANDARD_GRAVITY
+    f = np.column_stack([-decel - recoil - g * angle[:, 1], g * angle[:, 0],
+                         np.full(tp.size, g)])
+    keep = tp.size - t.size
+    f, rate = f[keep:], rate[keep:]
+    dw = np.gradient(rate, t, axis=0) if t.size > 1 else np.zeros_like(rate)
+    return Scenario('firing_halt', t, f, rate, dw,
+                    'SPAAG at a firing halt: the hull rocking back after a hard stop, two turret '
+                    'slews (hull yaw reaction), a 1 s burst after each (recoil: surge, '
+                    'nose-up pitch, roll)')
+
+
 SCENARIOS.update({'launch_brake': launch_brake, 'lane_change': lane_change,
                   'slalom_rough': slalom_rough, 'double_lane_change': double_lane_change,
-                  'brake_in_curve': brake_in_curve, 'motorway_rough': motorway_rough})
+                  'brake_in_curve': brake_in_curve, 'motorway_rough': motorway_rough,
+                  'firing_halt': firing_halt})
 
 #: The realistic manoeuvres the cueing may be tuned on.
 REALISTIC = ('launch_brake', 'lane_change', 'slalom_rough')
