@@ -24,7 +24,9 @@ setup(
                 'for 6-DOF Stewart-platform simulators',
     license='Apache-2.0',
     python_requires='>=3.10',
-    extras_require={'test': ['pytest', 'hypothesis', 'rosbags']},
+    extras_require={'test': ['pytest', 'hypothesis', 'rosbags'],
+                    # optimizer --workers N / --scheduler ADDRESS (washout_ros/cluster.py)
+                    'distributed': ['dask', 'distributed']},
     entry_points={
         'console_scripts': [
             'washout_demo = washout_ros.demo:main',

@@ -57,8 +57,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
 from washout_ros.core.chain import load_config, simulate  # noqa: E402
-from washout_ros.core.mpc import tilt_rate_excess  # noqa: E402
 from washout_ros.core.scenarios import HELD_OUT, make_scenario, REALISTIC  # noqa: E402
+from washout_ros.core.tuning import tilt_rate  # noqa: E402
 from washout_ros.core.washout import WashoutParameters  # noqa: E402
 
 TUNING = ('fig6',) + REALISTIC
@@ -93,10 +93,7 @@ _WHOLE_PLATFORM = ('mpc', 'mpc_prev', 'optimal')
 
 def row(res, name, mpc, angular_velocity):
     fid = res.fidelity[name]
-    if mpc:
-        tilt_rate = tilt_rate_excess(res.washout.pose_rate, angular_velocity).max()
-    else:
-        tilt_rate = np.abs(np.diff(res.washout.tilt, axis=0)).max() / np.diff(res.t).min()
+    tilt = tilt_rate(res, angular_velocity, 'mpc' if mpc else 'classical')
     return {'mse_f': fid.mse_specific_force, 'still_f': fid.still_mse_specific_force,
             'ratio_f': fid.ratio_specific_force, 'corr_f': fid.correlation_specific_force,
             'mse_w': fid.mse_angular_velocity, 'still_w': fid.still_mse_angular_velocity,
@@ -104,7 +101,7 @@ def row(res, name, mpc, angular_velocity):
             'delay_ms': 1e3 * fid.delay_specific_force_s,
             'false': 100 * fid.false_cue_share_specific_force,
             'limited': 100 * res.limited_share, 'usage': res.mean_actuator_usage_m,
-            'tilt_deg_s': float(np.degrees(tilt_rate))}
+            'tilt_deg_s': float(np.degrees(tilt))}
 
 
 def main():

@@ -104,7 +104,7 @@ def main(argv=None):
                 <= mse[other][config.master(task)].mse_specific_force for other in tasks)
             for task in tasks)
         spread = max(np.linalg.norm(at[a] - at[b]) for a in tasks for b in tasks)
-        print(f'  masters served best by their own task\'s optimum: {served} of 3; optima '
+        print(f"  masters served best by their own task's optimum: {served} of 3; optima "
               f'up to {spread:.3f} m apart', flush=True)
         pairs += [f'{scenario}_spread_m={spread:.3f}', f'{scenario}_masters_served={served}']
     print('settled_optimum ' + ' '.join(pairs))

@@ -130,3 +130,11 @@
       max_iter: 50
       swarm_size: 30
       seed: 0
+      # Co-tuning (washout_ros/core/tuning.py): what the optimizer tunes. Add cueing
+      # parameters (tilt.scale, translation.cutoff_rad_s, ...; tilt.scale[1] for one axis) to
+      # tune them with the washout position; bounds: optimizer.lower.<name> / upper.<name>
+      # (defaults: core/tuning.DEFAULT_BOUNDS). Constraints on every candidate of a co-tuning:
+      tune: [washout_position]
+      max_tilt_rate_rad_s: 0.06981317      # tilt felt as rotation: 4 deg/s (Groen & Bles 2004)
+      max_limited_share: 0.05              # the limits cut at most 5 % of the samples
+      max_false_cue_share: 1.0             # per occupant (1: off)

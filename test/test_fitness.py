@@ -295,6 +295,7 @@ def test_experiments_command_writes_table_and_figures(tmp_path):
                  '4']) == 0
     table = (tmp_path / 'table1.md').read_text()
     assert 'single occupant' in table and 'multi-occupant (drive task)' in table
+    assert "ACPSO at PSO's evaluations" in table
     for name in ('fig7_sensation.png', 'fig8_actuator_usage.png', 'fig9_convergence.png'):
         assert (tmp_path / name).stat().st_size > 1000
 
@@ -511,3 +512,22 @@ def test_task_led_optima_differ_where_the_stations_feel_different_motion():
                   for n in ('driver', 'commander')} for task, x in optimum.items()}
     assert mse['drive']['driver'] < mse['command']['driver']
     assert mse['command']['commander'] < mse['drive']['commander']
+
+
+def test_mse_reference_still_makes_the_mse_term_the_ratio_to_standing_still():
+    raw = {'usage': np.ones(2), 'margins': np.full((2, 12), 0.5),
+           'driver': {'mse_f': np.array([0.5, 2.0]), 'mse_w': np.array([0.01, 0.04]),
+                      'corr_f': np.array([0.9, 0.9])}}
+    common = {'usage': 1.0, 'margins': np.full(12, 0.5),
+              'driver': {'mse_f': 1.0, 'mse_w': 0.02, 'corr_f': 0.9, 'still_f': 4.0,
+                         'still_w': 0.05}}
+    _, paper = combine(raw, common, FitnessSettings(), 'single', ('driver',), 'driver', 0.45)
+    assert_allclose(paper['mse'], [0.5, 2.0])
+    _, still = combine(raw, common, FitnessSettings(mse_reference='still'), 'single',
+                       ('driver',), 'driver', 0.45)
+    assert_allclose(still['mse'], [0.5 / 4.0, 2.0 / 4.0])
+    s = FitnessSettings(mse_reference='still', angular_weight=10.0)
+    _, both = combine(raw, common, s, 'single', ('driver',), 'driver', 0.45)
+    assert_allclose(both['mse'], [(0.5 + 0.1) / 4.5, (2.0 + 0.4) / 4.5])
+    with pytest.raises(ConfigError, match='mse_reference'):
+        FitnessSettings(mse_reference='vehicle')

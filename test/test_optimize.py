@@ -394,3 +394,16 @@ def test_settle_holds_a_flat_coordinate_and_reports_a_wall():
     wall = settle(lambda X: np.where(X[:, 0] > 0.55, np.inf, 1.0), np.full(3, 0.5), lo, hi,
                   np.zeros(3), tolerance=1e-3)
     assert wall.held.tolist() == [False, True, True] and wall.sensitivity[0] == np.inf
+
+
+def test_best_at_reads_a_run_at_equal_evaluations():
+    # experiments.best_at: the best value a run had within a number of evaluations, from its
+    # per-iteration history and the evaluations counted by the callback
+    from washout_ros.experiments import best_at
+
+    class Run:
+        history_best = np.array([5.0, 4.0, 4.0, 1.0])
+        evals = np.array([30, 60, 95, 130])
+
+    assert best_at(Run, 29) == np.inf
+    assert best_at(Run, 30) == 5.0 and best_at(Run, 94) == 4.0 and best_at(Run, 130) == 1.0

@@ -97,7 +97,8 @@ def test_optimizer_sets_the_running_filter(bags, tmp_path):
     assert doc['bags'] == bags and doc['aggregate'] == 'max'
     # inside the search box, which is the cabin (washout.yaml sets none)
     lower, upper = FitnessSettings().box(load_config())
-    assert_allclose(doc['search_lower_m'], lower, atol=1e-12)
+    assert_allclose([doc['search_lower'][f'washout_position[{i}]'] for i in range(3)], lower,
+                    atol=1e-12)
     assert np.all(np.array(written) >= lower) and np.all(np.array(written) <= upper)
     # settled: a sensitivity per coordinate, held ones at the common position, the optimum as
     # found beside the one written
@@ -109,10 +110,50 @@ def test_optimizer_sets_the_running_filter(bags, tmp_path):
         if held:
             assert written[i] == common[i]
         else:
-            assert written[i] == doc['optimum_as_found_m'][i]
+            assert written[i] == doc['optimum_as_found'][f'washout_position[{i}]']
     assert 'sensitivity' in out.read_text()           # the YAML says it too
     # the best point is no worse than the common position
     assert doc['fitness'] <= doc['fitness_at_common_position']
+
+
+def test_cotuning_pushes_every_tuned_parameter_at_once(bags, tmp_path):
+    # the washout position and the tilt gains, tuned together on the lane change; the push is
+    # one atomic set, read back whole
+    domain = unique_domain_id(86)
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    node = rclpy.create_node('cotune_test', context=ctx)
+    executor = make_executor(ctx)
+    executor.add_node(node)
+    graph = GraphProcesses(domain, cfg.default_config_path(), executables=['washout_filter'],
+                           log_dir=str(tmp_path))
+    out, hist = tmp_path / 'best.yaml', tmp_path / 'history.json'
+    try:
+        graph.start()
+        client = AsyncParameterClient(node, 'washout_filter')
+        assert client.wait_for_services(timeout_sec=20.0), graph.alive()
+        proc = _optimizer(domain, f'bag:={bags[1]}', 'tune:=[washout_position, tilt.scale]',
+                          'max_iter:=2', 'swarm_size:=6', f'output:={out}',
+                          f'history:={hist}', 'target_node:=washout_filter')
+        assert proc.returncode == 0, proc.stdout + proc.stderr
+        future = client.get_parameters(['washout_position', 'tilt.scale'])
+        assert _spin_until(executor, future.done, 5.0)
+        got = [list(v.double_array_value) for v in future.result().values]
+    finally:
+        graph.stop()
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+    written = yaml.safe_load(out.read_text())['/**']['ros__parameters']
+    assert got == [written['washout_position'], written['tilt']['scale']]
+    doc = json.loads(hist.read_text())
+    assert doc['tuned'] == ['washout_position[0]', 'washout_position[1]', 'washout_position[2]',
+                            'tilt.scale[0]', 'tilt.scale[1]']
+    assert doc['tuned_parameters']['tilt.scale'] == written['tilt']['scale']
+    assert set(doc['constraints']['at_optimum'][bags[1]]) == {
+        'tilt_rate_rad_s', 'limited_share', 'false_cue_share'}
+    assert 'tilt.scale[1]' in doc['sensitivity']
+    assert 'tilt.scale' in proc.stdout and 'read back' in proc.stdout
 
 
 def test_replay_with_the_written_yaml(bags, tmp_path):

@@ -22,6 +22,7 @@ The default run takes about a minute on two cores.
 """
 
 import argparse
+import math
 import os
 import sys
 import time
@@ -40,11 +41,32 @@ MODES = (('single', 'washout.yaml'), ('multi', 'spaag.yaml'))
 
 
 def _runs(fit, method, runs, iterations, swarm, seed):
+    """``runs`` optimiser runs; each result gains ``evals``, the evaluations spent by the end
+    of each entry of its ``history_best`` (the initial swarm, then every iteration)."""
     out = []
     for k in range(runs):
-        out.append(minimize(fit, fit.lower, fit.upper, method=method, swarm_size=swarm,
-                            max_iter=iterations, seed=seed + k))
+        start = fit.evaluations
+        evals = []
+
+        def count(iteration, best_x, best_f):
+            evals.append(fit.evaluations - start)
+
+        r = minimize(fit, fit.lower, fit.upper, method=method, swarm_size=swarm,
+                     max_iter=iterations, seed=seed + k, callback=count)
+        r.evals = np.array(evals)
+        out.append(r)
     return out
+
+
+def best_at(result, evaluations):
+    """The best fitness a run had reached within ``evaluations`` evaluations (``inf`` if its
+    initial swarm alone spent more)."""
+    done = result.evals <= evaluations
+    return float(result.history_best[done][-1]) if done.any() else math.inf
+
+
+def _best_on_grid(results, grid):
+    return np.array([[best_at(r, e) for e in grid] for r in results])
 
 
 def _fidelity(res, name):
@@ -120,16 +142,20 @@ def run_experiments(out_dir, scenario='fig6', rate_hz=100.0, runs=10, iterations
     fig.savefig(os.path.join(out_dir, 'fig8_actuator_usage.png'), dpi=110)
     plt.close(fig)
 
-    # Fig. 9: convergence
+    # Fig. 9: convergence, against the evaluations spent (at equal iterations ACPSO spends
+    # about twice PSO's: an axis in iterations would favour it)
     fig, axes = plt.subplots(1, 2, figsize=(11, 3.8))
     for ax, (mode, _) in zip(axes, MODES):
+        most = max(r.evals[-1] for m in ('pso', 'acpso') for r in results[mode][m])
         for method, style in (('pso', '-'), ('acpso', '--')):
-            h = np.array([r.history_best for r in results[mode][method]])
-            it = np.arange(h.shape[1])
-            ax.plot(it, np.median(h, 0), style, label=f'{method.upper()} (median of {len(h)})')
-            ax.fill_between(it, h.min(0), h.max(0), alpha=0.2)
+            rs = results[mode][method]
+            grid = np.arange(min(r.evals[0] for r in rs), most + 1, 10)
+            h = _best_on_grid(rs, grid)
+            ax.plot(grid, np.median(h, 0), style,
+                    label=f'{method.upper()} (median of {len(rs)})')
+            ax.fill_between(grid, h.min(0), h.max(0), alpha=0.2)
         ax.set_title(f'{mode}-occupant mode')
-        ax.set_xlabel('iteration')
+        ax.set_xlabel('fitness evaluations')
         ax.set_ylabel('best fitness')
         ax.grid(True, alpha=0.3)
         ax.legend()
@@ -156,8 +182,8 @@ def _write_table(out_dir, results, scenario, rate_hz, runs, iterations, swarm, s
         '',
         f'| mode | solution of run {fifth + 1}, PSO | run {fifth + 1}, ACPSO | mean, PSO | '
         'mean, ACPSO | best F PSO (median / worst) | best F ACPSO (median / worst) | '
-        'evaluations per run PSO / ACPSO |',
-        '|---|---|---|---|---|---|---|---|',
+        "best F ACPSO at PSO's evaluations (median / worst) | evaluations per run PSO / ACPSO |",
+        '|---|---|---|---|---|---|---|---|---|',
     ]
     for mode, _ in MODES:
         e = results[mode]
@@ -170,6 +196,8 @@ def _write_table(out_dir, results, scenario, rate_hz, runs, iterations, swarm, s
         for method in ('pso', 'acpso'):
             f = np.array([r.fun for r in e[method]])
             cells.append(f'{np.median(f):.6f} / {f.max():.6f}')
+        equal = np.array([best_at(r, min(p.nfev for p in e['pso'])) for r in e['acpso']])
+        cells.append(f'{np.median(equal):.6f} / {equal.max():.6f}')
         cells.append(' / '.join(f'{np.mean([r.nfev for r in e[m]]):.0f}'
                                 for m in ('pso', 'acpso')))
         lines.append('| ' + ' | '.join(cells) + ' |')

@@ -23,7 +23,9 @@ Terms (each normalised to 1 at the common washout position, the platform centre)
     0.96 -> 0.97 as a 25 % gain.)
 ``M``  MSE (eq. 6 per unit time, :mod:`~washout_ros.core.fidelity`) of perceived specific force,
     summed over the axes, plus ``angular_weight`` times the MSE of perceived angular velocity
-    (default 0: the paper's Fig. 7 is specific force), divided by the same at the common position.
+    (default 0: the paper's Fig. 7 is specific force), divided by the same at the common position
+    (``optimizer.mse_reference: still``: by the same for the platform standing still, so that M
+    is the ratio to standing still; ``config/cotune.yaml`` tunes the filter for that).
 ``B``  actuator-limit barrier (eqs. 7-8) on the *commanded* (pre-limit) lengths, because the
     :class:`~washout_ros.core.platform.PoseLimiter` keeps the limited ones inside by
     construction. Per leg and side the worst margin over time, normalised by the half stroke
@@ -158,6 +160,15 @@ class FitnessSettings:
     q_master, q_other : eq. 10's q [0.85, 0.75]
     mode, task : 'single'/'multi', 'drive'/'command'/'fire' ['single', 'drive']
     method, max_evals, max_iter, swarm_size, seed : optimiser run ['acpso', 1500, 50, 30, 0]
+    tune : ROS names of what the optimizer tunes (:mod:`washout_ros.core.tuning`)
+        [('washout_position',)]
+    lower, upper : ``{name: bounds}`` of tuned parameters (``optimizer.lower.<name>``) [{}]
+    max_tilt_rate_rad_s : co-tuning constraint on the tilt felt as rotation [4 deg/s]
+    max_limited_share : co-tuning constraint on the samples the limits cut [0.05]
+    max_false_cue_share : co-tuning constraint per occupant [1.0: off]
+    mse_reference : what the MSE term M is divided by: ``'common'`` (its value at the common
+        position, the paper's normalisation) or ``'still'`` (the platform standing still: M is
+        then the ratio to standing still, what fidelity reports) ['common']
     """
 
     search_lower_m: np.ndarray = None
@@ -180,11 +191,19 @@ class FitnessSettings:
     max_iter: int = 50
     swarm_size: int = 30
     seed: int = 0
+    tune: tuple = ('washout_position',)
+    lower: dict = field(default_factory=dict)
+    upper: dict = field(default_factory=dict)
+    max_tilt_rate_rad_s: float = 4.0 * math.pi / 180.0
+    max_limited_share: float = 0.05
+    max_false_cue_share: float = 1.0
+    mse_reference: str = 'common'
 
     _FLOATS = ('weight_usage', 'weight_correlation', 'weight_mse', 'angular_weight',
                'flat_tolerance', 'sensitivity_step', 'penalty_actuator',
                'penalty_sensation', 'penalty_infeasible',
-               'q_master', 'q_other')
+               'q_master', 'q_other', 'max_tilt_rate_rad_s', 'max_limited_share',
+               'max_false_cue_share')
     _INTS = ('max_evals', 'max_iter', 'swarm_size', 'seed')
 
     def __post_init__(self):
@@ -204,6 +223,14 @@ class FitnessSettings:
         if not 0.0 < self.sensitivity_step <= 0.5:
             raise ConfigError('optimizer.sensitivity_step must be in (0, 0.5] (a share of the '
                               f'search box width), e.g. 0.05, got {self.sensitivity_step}')
+        tune = (self.tune,) if isinstance(self.tune, str) else self.tune
+        if not tune or not all(isinstance(n, str) and n for n in tune):
+            raise ConfigError(f'optimizer.tune must be a list of parameter names (e.g. '
+                              f'[washout_position, tilt.scale]), got {self.tune!r}')
+        object.__setattr__(self, 'tune', tuple(tune))
+        for name in ('lower', 'upper'):
+            if not isinstance(getattr(self, name), dict):
+                raise ConfigError(f'optimizer.{name} must map parameter names to bounds')
         if self.penalty_infeasible <= 0.0:
             raise ConfigError('optimizer.penalty_infeasible must be > 0 (1e6 is a good default)')
         for name in self._INTS:
@@ -220,6 +247,9 @@ class FitnessSettings:
             raise ConfigError(f'optimizer.swarm_size must be >= 2, got {self.swarm_size}')
         if self.seed < 0:
             raise ConfigError(f'optimizer.seed must be >= 0, got {self.seed}')
+        if self.mse_reference not in ('common', 'still'):
+            raise ConfigError(f'optimizer.mse_reference {self.mse_reference!r}: choose common '
+                              '(the paper) or still (the platform standing still)')
         if self.mode not in MODES:
             raise ConfigError(f'optimizer.mode {self.mode!r}: choose one of {", ".join(MODES)}')
         if self.method not in ('acpso', 'acpso-paper', 'pso'):
@@ -270,6 +300,11 @@ def fitness_settings(params):
     """:class:`FitnessSettings` from flattened parameters (``optimizer.<field>``)."""
     names = {f.name for f in fields(FitnessSettings) if not f.name.startswith('_')}
     given = {k.split('.', 1)[1]: v for k, v in params.items() if k.startswith('optimizer.')}
+    for side in ('lower', 'upper'):
+        bounds = {k.split('.', 1)[1]: given.pop(k) for k in list(given)
+                  if k.startswith(side + '.')}
+        if bounds:
+            given[side] = bounds
     unknown = sorted(set(given) - names)
     if unknown:
         raise ConfigError(f'unknown optimizer parameter(s) {", ".join(unknown)}; known: '
@@ -772,7 +807,9 @@ def reference_metrics(result, names, geometry):
     for name in names:
         fid = result.fidelity[name]
         out[name] = {'mse_f': fid.mse_specific_force, 'mse_w': fid.mse_angular_velocity,
-                     'corr_f': fid.correlation_specific_force}
+                     'corr_f': fid.correlation_specific_force,
+                     'still_f': fid.still_mse_specific_force,
+                     'still_w': fid.still_mse_angular_velocity}
     return out
 
 
@@ -804,6 +841,13 @@ def combine(raw, common, settings, mode, names, master, stroke_m):
             return np.asarray(d['mse_f'])
         return np.asarray(d['mse_f']) + s.angular_weight * np.asarray(d['mse_w'])
 
+    def m_ref(c):
+        # what the MSE term is relative to: the common position (the paper's normalisation),
+        # or the platform standing still (mse_reference 'still': the ratio users feel)
+        if s.mse_reference == 'common':
+            return mse(c)
+        return mse({'mse_f': c['still_f'], 'mse_w': c['still_w']})
+
     def r_ratio(d, c):
         # the tangent of the paper's 1/r at r = 1, in [1, 3] (module docstring)
         return (2.0 - np.asarray(d['corr_f'])) / (2.0 - float(c['corr_f']))
@@ -819,13 +863,13 @@ def combine(raw, common, settings, mode, names, master, stroke_m):
                                                             axis=1)))
     if mode == 'single':
         r_term = r_ratio(raw[master], common[master])
-        m_term = ratio(mse(raw[master]), mse(common[master]))
+        m_term = ratio(mse(raw[master]), m_ref(common[master]))
         total = (s.weight_usage * u_term + s.weight_correlation * r_term
                  + s.weight_mse * m_term + barrier)
         return total, {'usage': u_term, 'correlation': r_term, 'mse': m_term,
                        'barrier': barrier}
     r_term = np.mean([r_ratio(raw[nm], common[nm]) for nm in names], axis=0)
-    m_term = ratio(mse(raw[master]), mse(common[master]))
+    m_term = ratio(mse(raw[master]), m_ref(common[master]))
     sens = np.zeros_like(u_term)
     feasible = np.ones_like(u_term, dtype=bool)
     violation = np.zeros_like(u_term)

@@ -16,8 +16,12 @@ Methods
     The paper's ACPSO as printed (steps 1-6 of section 5.2), with only the repairs it cannot
     run without; see :class:`_PaperACPSO`.
 ``'acpso'`` (default)
-    The paper's two ideas, fitness-adaptive inertia (eq. 15) and logistic-map chaos search
-    (eq. 17) around the best point, in a form that behaves well; see :class:`_ACPSO`. The
+    For what it is: PSO with the paper's fitness-adaptive inertia (eq. 15) plus an
+    evolution-strategy local search around the best point, a (1+1)-ES with Rechenberg's 1/5
+    success rule, a rank-one covariance update and mirrored sampling, and coordinate moves to
+    leave a basin; the paper's logistic map (eq. 17) is only its source of random numbers.
+    The name stays for the configurations that use it; the paper's ACPSO as printed is
+    ``'acpso-paper'``. See :class:`_ACPSO`. The
     choices are measured in ``bench/optimisers_synthetic.py`` (3-D, 1,500 evaluations). On
     its seeds 0-29, not used to choose them, it ended in the best basin (within 1e-3) in 29/30
     Rastrigin runs, 29/30 Rosenbrock runs and 30/30 on each of two rippled bowls (the previous
@@ -431,7 +435,10 @@ class _PaperACPSO(_Swarm):
 
 
 class _ACPSO(_Swarm):
-    """Default adaptive chaos PSO: the paper's two ideas, made to behave.
+    """The default: PSO with eq. 15's inertia plus an evolution-strategy local search.
+
+    Not the paper's ACPSO (that is :class:`_PaperACPSO`): the chaos of eq. 17 only supplies the
+    random numbers of a (1+1)-ES local search and of coordinate moves.
 
     One iteration:
 

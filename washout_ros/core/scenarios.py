@@ -60,7 +60,7 @@ from washout_ros.core.errors import ConfigError
 from washout_ros.core.washout import STANDARD_GRAVITY
 
 __all__ = ['Scenario', 'make_scenario', 'SCENARIOS', 'scenario_names', 'REALISTIC',
-           'HELD_OUT', 'lane_offset_yaw_rate']
+           'HELD_OUT', 'lane_offset_yaw_rate', 'CORPUS_KINDS', 'corpus_scenario']
 
 
 @dataclass(frozen=True)
@@ -436,3 +436,77 @@ SCENARIOS.update({'launch_brake': launch_brake, 'lane_change': lane_change,
 REALISTIC = ('launch_brake', 'lane_change', 'slalom_rough')
 #: Realistic manoeuvres held out: never used for tuning, only to check a tuning generalises.
 HELD_OUT = ('double_lane_change', 'brake_in_curve', 'motorway_rough')
+
+
+# -- a corpus: realistic manoeuvres with drawn parameters ---------------------------------------
+
+#: Kinds of the corpus (:func:`corpus_scenario`).
+CORPUS_KINDS = ('launch_brake', 'lane_change', 'slalom_rough', 'cornering', 'motorway_rough')
+
+
+def corpus_scenario(kind, seed, rate_hz=100.0, duration_s=20.0):
+    """One realistic manoeuvre of ``kind`` with its parameters drawn from ``seed``.
+
+    The same vehicle model and road as the bundled manoeuvres, with speeds, timings,
+    amplitudes and road roughness drawn uniformly from ranges a road vehicle drives
+    (numpy's ``default_rng(seed)``: the same seed gives the same scenario):
+
+    - ``launch_brake``: launch at 2-4 m/s^2 to 10-20 m/s from 0.5-2 s, braking at 4-8 m/s^2
+      from 9-12 s;
+    - ``lane_change``: one lane change of 2.8-3.8 m to either side over 3-5 s at 12-30 m/s,
+      starting at 3-8 s;
+    - ``slalom_rough``: a slalom at 8-15 m/s, 0.3-0.5 Hz, yaw-rate command 0.12-0.3 rad/s, over
+      rough ground (heave 0.3-0.8 m/s^2 rms, pitch and roll 0.002-0.005 rad rms, 1-8 Hz);
+    - ``cornering``: into a curve of 60-150 m radius at 12-22 m/s (smoothstep entry over 2 s at
+      2-5 s), held, and out again (over 2 s at 11-15 s), to either side;
+    - ``motorway_rough``: a cruise at 25-36 m/s with a lane drift of 0.3-1.0 m and back, over a
+      smoother, faster road (heave 0.2-0.5 m/s^2 rms, 1-12 Hz).
+
+    The name is ``<kind>_<seed>``.
+    """
+    if kind not in CORPUS_KINDS:
+        raise ConfigError(f'unknown corpus kind {kind!r}; choose one of '
+                          f'{", ".join(CORPUS_KINDS)}')
+    rng = np.random.default_rng([CORPUS_KINDS.index(kind), int(seed)])
+    t = _time(rate_hz, duration_s)
+    name = f'{kind}_{seed}'
+    if kind == 'launch_brake':
+        a, top, t0 = rng.uniform(2.0, 4.0), rng.uniform(10.0, 20.0), rng.uniform(0.5, 2.0)
+        brake, tb = rng.uniform(4.0, 8.0), rng.uniform(9.0, 12.0)
+        v = np.where(t < tb, np.clip(a * (t - t0), 0.0, top),
+                     np.clip(min(top, a * (tb - t0)) - brake * (t - tb), 0.0, top))
+        return _drive(name, t, v, np.zeros(t.size),
+                      f'launch at {a:.1f} m/s^2 to {top:.1f} m/s, braking at {brake:.1f} m/s^2 '
+                      f'from {tb:.1f} s')
+    if kind == 'lane_change':
+        speed, d = rng.uniform(12.0, 30.0), rng.uniform(2.8, 3.8) * rng.choice([-1.0, 1.0])
+        span, t0 = rng.uniform(3.0, 5.0), rng.uniform(3.0, 8.0)
+        r = lane_offset_yaw_rate(t, t0, span, d, speed)
+        return _drive(name, t, np.full(t.size, speed), r,
+                      f'lane change of {d:+.2f} m over {span:.1f} s at {speed:.1f} m/s',
+                      initial_speed=speed)
+    if kind == 'slalom_rough':
+        speed, freq, amp = rng.uniform(8.0, 15.0), rng.uniform(0.3, 0.5), rng.uniform(0.12, 0.3)
+        heave, angle = rng.uniform(0.3, 0.8), rng.uniform(0.002, 0.005)
+        r = np.where(t >= 2.0, amp * np.sin(2 * np.pi * freq * (t - 2.0)), 0.0)
+        return _drive(name, t, np.full(t.size, speed), r,
+                      f'slalom at {speed:.1f} m/s, {freq:.2f} Hz over rough ground',
+                      initial_speed=speed,
+                      rough=(int(rng.integers(1 << 30)), heave, angle))
+    if kind == 'cornering':
+        speed, radius = rng.uniform(12.0, 22.0), rng.uniform(60.0, 150.0)
+        t_in, t_out = rng.uniform(2.0, 5.0), rng.uniform(11.0, 15.0)
+        side = rng.choice([-1.0, 1.0])
+        s_in = np.clip((t - t_in) / 2.0, 0.0, 1.0)
+        s_out = np.clip((t - t_out) / 2.0, 0.0, 1.0)
+        shape = s_in * s_in * (3 - 2 * s_in) - s_out * s_out * (3 - 2 * s_out)
+        return _drive(name, t, np.full(t.size, speed), side * shape * speed / radius,
+                      f'a {radius:.0f} m curve at {speed:.1f} m/s', initial_speed=speed)
+    speed, d = rng.uniform(25.0, 36.0), rng.uniform(0.3, 1.0) * rng.choice([-1.0, 1.0])
+    r = (lane_offset_yaw_rate(t, 3.0, 6.0, d, speed)
+         + lane_offset_yaw_rate(t, 11.0, 6.0, -d, speed))
+    return _drive(name, t, np.full(t.size, speed), r,
+                  f'motorway cruise at {speed:.1f} m/s with a {d:+.2f} m drift',
+                  initial_speed=speed,
+                  rough=(int(rng.integers(1 << 30)), rng.uniform(0.2, 0.5), 0.0025,
+                         (1.0, 12.0), (1.0, 8.0)))

@@ -1,4 +1,4 @@
-"""``optimizer``: the optimal washout position from bags, pushed into the running graph.
+"""``optimizer``: the optimal washout position (and cueing tuning) from bags, pushed live.
 
 ``ros2 run washout_ros optimizer --ros-args -p bag:=bags/lane_change -p mode:=single
 -p task:=drive -p target_node:=washout_filter`` or, the same as plain options,
@@ -7,30 +7,35 @@ option of the same name). Steps:
 
 1. Read the ``sensor_msgs/Imu`` topic (``topic``) of every bag (``bag``: one path or a list,
    ``-p "bag:=[a, b]"`` or ``--bag a --bag b``) in bulk.
-2. Minimise :class:`washout_ros.core.fitness.WashoutFitness` (eqs. 9-13: ``mode`` single or
-   multi, ``task`` drive, command or fire; weights and penalties from the ``optimizer.*``
-   group of the parameter files) with ACPSO (``method``: ``acpso``, ``acpso-paper`` or
-   ``pso``; :func:`washout_ros.core.optimize.minimize`) over the configured search box (or
-   ``platform centre +/- search_half_width_m``), printing the best fitness after every
-   iteration. Options left at their "from the config" value (empty, 0, -1) take the
-   ``optimizer.*`` parameter of the files. Over several bags the per-bag fitness values are
-   summed or the worst is taken (``aggregate``: ``sum`` or ``max``). The box is the cabin
-   unless the files set one (:meth:`washout_ros.core.fitness.FitnessSettings.box`).
+2. Minimise the fitness of what ``tune`` names (``optimizer.tune``; by default the washout
+   position alone, :class:`washout_ros.core.fitness.WashoutFitness`, eqs. 9-13: ``mode``
+   single or multi, ``task`` drive, command or fire; weights and penalties from the
+   ``optimizer.*`` group of the parameter files; with cueing parameters too, co-tuning,
+   :class:`washout_ros.core.tuning.TuningFitness`, its chain runs in this process or on Dask:
+   ``workers``, ``scheduler``, :mod:`washout_ros.cluster`) with ACPSO (``method``:
+   ``acpso``, ``acpso-paper`` or ``pso``; :func:`washout_ros.core.optimize.minimize`) over the
+   configured search box (or ``platform centre +/- search_half_width_m``), printing the best
+   fitness after every iteration with an ETA. Options left at their "from the config" value
+   (empty, 0, -1) take the ``optimizer.*`` parameter of the files. Over several bags the
+   per-bag fitness values are summed or the worst is taken (``aggregate``: ``sum`` or
+   ``max``). The box is the cabin unless the files set one
+   (:meth:`washout_ros.core.fitness.FitnessSettings.box`).
 3. Settle the optimum (:func:`washout_ros.core.optimize.settle`): per coordinate, how much the
    fitness changes over a probe step; a coordinate that changes it by less than
    ``optimizer.flat_tolerance`` of its value at the common position is held at the common
    position (the motion does not determine it), and a coordinate on a wall of the box is
    reported as such (printed with a WARNING, and in both files).
 4. Write ``output`` (default ``washout_position.yaml``): a ``ros__parameters`` file holding
-   ``washout_position`` under ``/**``, usable as ``--params-file`` by the nodes and, after the
+   every tuned parameter (``washout_position`` and, co-tuning, the cueing parameters) under
+   ``/**``, usable as ``--params-file`` by the nodes and, after the
    configuration file, by ``washout_replay``; and ``history`` (default
    ``optimizer_history.json``): best and mean fitness per iteration, evaluations, seed,
    method, result, per-coordinate sensitivity, held and on-bound coordinates and the optimum
    as found. Both are written atomically (temporary file, ``os.replace``). Ctrl-C during
    the search (or SIGTERM) stops it and writes the best position found so far.
-5. Unless ``push`` is false, set ``washout_position`` on ``target_node`` through its parameter
-   service (:class:`rclpy.parameter_client.AsyncParameterClient`), then read it back and
-   compare.
+5. Unless ``push`` is false, set every tuned parameter on ``target_node`` in one atomic set
+   through its parameter service (:class:`rclpy.parameter_client.AsyncParameterClient`), so
+   that the node crossfades to the new tuning once, then read them back and compare.
 
 Exit codes: 0 written and (if asked) pushed and confirmed; 1 error (bag, configuration,
 options; one line on stderr); 3 written, but no ``target_node`` answered within
@@ -55,10 +60,12 @@ from rclpy.parameter_client import AsyncParameterClient
 from rclpy.utilities import remove_ros_args
 
 from washout_ros.bag import BagError, read_imu
+from washout_ros.cluster import open_evaluator
 from washout_ros.core.chain import config_from_parameters, simulate
 from washout_ros.core.errors import ConfigError, WashoutError
-from washout_ros.core.fitness import fitness_settings, WashoutFitness
+from washout_ros.core.fitness import fitness_settings
 from washout_ros.core.optimize import METHODS, minimize, settle
+from washout_ros.core.tuning import TuningFitness
 from washout_ros.nodes.common import (
     init_or_exit,
     params_file_problem,
@@ -92,8 +99,14 @@ OPTIONS = {
     'max_evals': (0, 'fitness evaluations at most (0: optimizer.max_evals)'),
     'swarm_size': (0, 'particles (0: optimizer.swarm_size)'),
     'seed': (-1, 'random seed (-1: optimizer.seed)'),
+    'tune': ([], 'parameters to tune (empty: optimizer.tune, by default washout_position): '
+                 'washout_position and any washout filter cueing parameter (tilt.scale, '
+                 'translation.cutoff_rad_s, ...: every axis; tilt.scale[1]: one)'),
     'search_half_width_m': (0.0, 'half width of the search box around the platform centre, m '
                                  '(0: optimizer.search_lower_m/upper_m, default the cabin)'),
+    'workers': (1, 'co-tuning: Dask worker processes on this machine (1: in this process)'),
+    'scheduler': ('', 'co-tuning: address of a running Dask scheduler (tcp://host:8786) to '
+                      'run the chain on instead'),
     'output': ('washout_position.yaml', 'result as a ros__parameters YAML'),
     'history': ('optimizer_history.json', 'fitness history as JSON'),
     'push': (True, 'set washout_position on target_node after the search'),
@@ -102,16 +115,19 @@ OPTIONS = {
 }
 
 
-def make_fitness(config, trajectories, settings, aggregate='sum'):
-    """The vectorised fitness ``(n, 3) positions, m -> (n,)`` over every trajectory.
-
-    :class:`washout_ros.core.fitness.WashoutFitness` with ``settings.mode`` and
-    ``settings.task``; ``aggregate`` ``sum`` or ``max`` (its ``worst``) over trajectories.
+def make_fitness(params, trajectories, settings, aggregate='sum', evaluator=None):
+    """The vectorised fitness ``(n, D) -> (n,)`` of the coordinates ``settings.tune`` names,
+    over every trajectory: :class:`washout_ros.core.tuning.TuningFitness` (the washout
+    position alone runs the compiled kernel of :class:`~washout_ros.core.fitness
+    .WashoutFitness`) with ``settings.mode`` and ``settings.task``; ``aggregate`` ``sum`` or
+    ``max`` (its ``worst``) over trajectories; ``evaluator`` runs co-tuning's chain (in this
+    process, or on Dask: :mod:`washout_ros.cluster`).
     """
     if aggregate not in AGGREGATES:
         raise ConfigError(f'aggregate must be one of {", ".join(AGGREGATES)}, got {aggregate!r}')
-    return WashoutFitness(config, trajectories, settings.mode, settings.task,
-                          aggregate=AGGREGATES[aggregate], settings=settings)
+    return TuningFitness(params, trajectories, settings.mode, settings.task,
+                         aggregate=AGGREGATES[aggregate], settings=settings,
+                         evaluator=evaluator)
 
 
 def optimise(fitness, settings, lower, upper, progress=None):
@@ -128,15 +144,17 @@ def optimise(fitness, settings, lower, upper, progress=None):
                     callback=progress)
 
 
-def fidelity_report(config, trajectories, names, position):
-    """Per bag, at the common position and at ``position``: each occupant's fidelity beside
-    the platform standing still (``Fidelity.as_dict``), the limited share and the report's
-    lines (:meth:`~washout_ros.core.chain.SimulationResult.summary`)."""
+def fidelity_report(config, trajectories, names, position, tuned_config=None):
+    """Per bag, at the common position and at ``position`` (with ``tuned_config``, default
+    ``config``): each occupant's fidelity beside the platform standing still
+    (``Fidelity.as_dict``), the limited share and the report's lines
+    (:meth:`~washout_ros.core.chain.SimulationResult.summary`)."""
     out = {}
     for name, (stamps, f, w) in zip(names, trajectories):
         doc = {}
-        for where, r in (('common', config.common_washout_position_m), ('optimum', position)):
-            sim = simulate(config, stamps, f, w, r)
+        for where, c, r in (('common', config, config.common_washout_position_m),
+                            ('optimum', tuned_config or config, position)):
+            sim = simulate(c, stamps, f, w, r)
             doc[where] = {'washout_position_m': [float(v) for v in r],
                           'fidelity': {n: fid.as_dict() for n, fid in sim.fidelity.items()},
                           'limited_share': sim.limited_share, 'summary': sim.summary()}
@@ -144,52 +162,83 @@ def fidelity_report(config, trajectories, names, position):
     return out
 
 
-AXES = ('x', 'y', 'z')
-
-
 def settle_position(fitness, settings, result, lower, upper):
-    """The optimum as applied: :func:`~washout_ros.core.optimize.settle` about the common
-    position with the ``optimizer.flat_tolerance`` and ``sensitivity_step`` of ``settings``."""
-    return settle(fitness, result.x, lower, upper, fitness.common_position_m,
+    """The optimum as applied: :func:`~washout_ros.core.optimize.settle` about the fitness's
+    reference point (the common position; the configured value of a cueing parameter) with
+    the ``optimizer.flat_tolerance`` and ``sensitivity_step`` of ``settings``."""
+    return settle(fitness, result.x, lower, upper, fitness.reference_point,
                   settings.flat_tolerance, settings.sensitivity_step)
 
 
-def settled_lines(settled, lower, upper, tolerance):
+def _short(label):
+    return {'washout_position[0]': 'x', 'washout_position[1]': 'y',
+            'washout_position[2]': 'z'}.get(label, label)
+
+
+def settled_lines(settled, lower, upper, tolerance, labels):
     """What the settled optimum means, in lines for the console and the YAML."""
+    names = [_short(a) for a in labels]
     lines = ['sensitivity (change of the fitness over a probe step, share of its value at the '
              'common position): ' + ', '.join(f'{a} {v:.3g}' for a, v in
-                                               zip(AXES, settled.sensitivity))]
-    held = [a for a, h in zip(AXES, settled.held) if h]
+                                               zip(names, settled.sensitivity))]
+    held = [a for a, h in zip(names, settled.held) if h]
     if held:
-        lines.append(f'{", ".join(held)} held at the common position: the fitness changes by '
-                     f'less than {tolerance:g} of its value along it (the motion does not '
-                     'determine it)')
+        lines.append(f'{", ".join(held)} held at the common position (a cueing parameter: at '
+                     f'its configured value): the fitness changes by less than {tolerance:g} '
+                     'of its value along it (the motion does not determine it)')
     for i, side in enumerate(settled.on_bound):
         if side:
             wall = (lower if side == 'lower' else upper)[i]
-            lines.append(f'{AXES[i]} is on the {side} bound of the search box ({wall:.3f} m): '
-                         'the fitness would go further, so this is where the box stopped it; '
-                         'the box is the cabin unless optimizer.search_lower_m / '
-                         'search_upper_m set it')
+            where = ('the box is the cabin unless optimizer.search_lower_m / search_upper_m '
+                     'set it' if labels[i].startswith('washout_position') else
+                     f'optimizer.{side}.{labels[i].split("[")[0]} sets it')
+            lines.append(f'{names[i]} is on the {side} bound of the search box ({wall:.4g}): '
+                         f'the fitness would go further, so this is where the box stopped it; '
+                         f'{where}')
     return lines
 
 
-def _yaml_text(position, comments):
-    x, y, z = (repr(float(v)) for v in position)
-    head = ''.join(f'# {c}\n' for c in comments)
-    return (f'{head}/**:\n  ros__parameters:\n'
-            f'    washout_position: [{x}, {y}, {z}]\n')
+def _yaml_value(value):
+    if isinstance(value, (list, tuple)):
+        return '[' + ', '.join(repr(float(v)) for v in value) + ']'
+    return repr(float(value))
 
 
-def write_result(result, settled, output, history, info, notes=()):
+def _yaml_text(tuned, comments):
+    """A ``ros__parameters`` file of the tuned parameters (dotted names nested)."""
+    tree = {}
+    for name, value in sorted(tuned.items()):
+        node = tree
+        *parents, leaf = name.split('.')
+        for p in parents:
+            node = node.setdefault(p, {})
+        node[leaf] = value
+    lines = [f'# {c}' for c in comments] + ['/**:', '  ros__parameters:']
+
+    def emit(node, depth):
+        for key, value in node.items():
+            if isinstance(value, dict):
+                lines.append(f'{"  " * depth}{key}:')
+                emit(value, depth + 1)
+            else:
+                lines.append(f'{"  " * depth}{key}: {_yaml_value(value)}')
+    emit(tree, 2)
+    return '\n'.join(lines) + '\n'
+
+
+def write_result(result, settled, tuned, labels, output, history, info, notes=()):
     """Write the YAML and the JSON history atomically (see the module docstring).
 
-    The position written is the settled one (``settled.x``); the history keeps the optimum as
-    found beside it."""
-    atomic_write(output, _yaml_text(settled.x, [f'washout_ros optimizer: {info["summary"]}',
-                                                *notes]))
-    doc = {**info, 'washout_position_m': [float(v) for v in settled.x],
-           'optimum_as_found_m': [float(v) for v in result.x], **settled.as_dict(AXES),
+    ``tuned``: the tuned parameters at the settled optimum (``settled.x``), as ROS values; the
+    history keeps the optimum as found beside them."""
+    atomic_write(output, _yaml_text(tuned, [f'washout_ros optimizer: {info["summary"]}',
+                                            *notes]))
+    names = [_short(a) for a in labels]
+    doc = {**info, 'tuned_parameters': tuned,
+           'washout_position_m': tuned.get('washout_position',
+                                           info.get('configured_washout_position_m')),
+           'optimum_as_found': {a: float(v) for a, v in zip(labels, result.x)},
+           **settled.as_dict(names),
            'fitness': float(settled.fun), 'nfev': int(result.nfev + settled.nfev),
            'nit': int(result.nit),
            'message': result.message, 'method': result.method, 'seed': result.seed,
@@ -206,8 +255,12 @@ def _spin_until(node, future, timeout_s):
     return future.done()
 
 
-def push_position(node, target, position, timeout_s=5.0):
-    """Set ``washout_position`` on ``target`` and read it back.
+def push_position(node, target, tuned, timeout_s=5.0):
+    """Set every tuned parameter on ``target`` at once and read them back.
+
+    ``tuned``: ``{ROS name: value}`` (a number or a list), or the washout position alone
+    (three numbers). One atomic set (``set_parameters_atomically``), so the node applies
+    them together: one crossfade of the filter and one ramp of the washout position.
 
     Returns
     -------
@@ -215,25 +268,33 @@ def push_position(node, target, position, timeout_s=5.0):
         An exit code (:data:`EXIT_OK`, :data:`EXIT_NO_NODE`, :data:`EXIT_REFUSED`) and what
         happened, in one line.
     """
-    value = [float(v) for v in position]
+    if not isinstance(tuned, dict):
+        tuned = {'washout_position': list(tuned)}
+    values = {k: ([float(v) for v in val] if isinstance(val, (list, tuple, np.ndarray))
+                  else float(val)) for k, val in tuned.items()}
+    shown = ', '.join(f'{k}={v}' for k, v in values.items())
     client = AsyncParameterClient(node, target)
     if not client.wait_for_services(timeout_sec=timeout_s):
         return EXIT_NO_NODE, (f'no node {target!r} is running (no parameter service within '
                               f'{timeout_s:g} s); the result is written, pass it with '
                               '--params-file or run the optimizer again with the graph up')
-    future = client.set_parameters([Parameter('washout_position', value=value)])
+    future = client.set_parameters_atomically([Parameter(k, value=v)
+                                               for k, v in values.items()])
     if not _spin_until(node, future, timeout_s):
         return EXIT_NO_NODE, f'{target} did not answer the set within {timeout_s:g} s'
-    answer = future.result().results[0]
+    answer = future.result().result
     if not answer.successful:
-        return EXIT_REFUSED, f'{target} refused washout_position={value}: {answer.reason}'
-    future = client.get_parameters(['washout_position'])
+        return EXIT_REFUSED, f'{target} refused {shown}: {answer.reason}'
+    names = list(values)
+    future = client.get_parameters(names)
     if not _spin_until(node, future, timeout_s):
         return EXIT_REFUSED, f'{target} did not answer the read-back within {timeout_s:g} s'
-    got = list(future.result().values[0].double_array_value)
-    if got != value:
-        return EXIT_REFUSED, f'{target} reports washout_position={got}, not {value}'
-    return EXIT_OK, f'{target}: washout_position set to {value} and read back'
+    for name, got in zip(names, future.result().values):
+        want = values[name]
+        have = list(got.double_array_value) if isinstance(want, list) else got.double_value
+        if have != want:
+            return EXIT_REFUSED, f'{target} reports {name}={have}, not {want}'
+    return EXIT_OK, f'{target}: {shown} set and read back'
 
 
 def _cli_parser():
@@ -300,6 +361,8 @@ def _settings(node, params):
             changes[name] = node.option(name)
     if node.option('seed') >= 0:
         changes['seed'] = node.option('seed')
+    if node.option('tune'):
+        changes['tune'] = tuple(node.option('tune'))
     if node.option('method') and node.option('method') not in METHODS:
         raise ConfigError(f'method must be one of {", ".join(METHODS)}, got '
                           f'{node.option("method")!r}')
@@ -317,46 +380,74 @@ def _run(node):
     config = config_from_parameters(params)
     settings = _settings(node, params)
     trajectories = _read(bags, o('topic'))
-    fitness = make_fitness(config, trajectories, settings, o('aggregate'))
-    lower, upper = fitness.lower, fitness.upper
+    with open_evaluator(o('workers'), o('scheduler')) as evaluator:
+        return _search(node, params, config, settings, trajectories, evaluator)
+
+
+def _search(node, params, config, settings, trajectories, evaluator):
+    o = node.option
+    bags = o('bag')
+    fitness = make_fitness(params, trajectories, settings, o('aggregate'), evaluator)
+    lower, upper = fitness.lower.copy(), fitness.upper.copy()
+    labels = fitness.labels
     half = o('search_half_width_m')
     if half < 0 or not math.isfinite(half):
         raise ConfigError(f'search_half_width_m must be >= 0, got {half}')
     if half > 0:
         centre = config.common_washout_position_m
-        lower, upper = centre - half, centre + half
+        for i, v in enumerate(fitness.variables):
+            if v.name == 'washout_position':
+                lower[i], upper[i] = centre[v.index] - half, centre[v.index] + half
     total_s = sum((s[-1] - s[0]) * 1e-9 for s, _, _ in trajectories)
+    box = ', '.join(f'{_short(a)} [{lo:.4g}, {hi:.4g}]' for a, lo, hi in
+                    zip(labels, lower, upper))
     print(f'optimizer: {len(bags)} bag(s), {total_s:.1f} s of motion; {settings.method}, mode '
-          f'{settings.mode}, task {settings.task}, aggregate {o("aggregate")}; box '
-          f'{np.round(lower, 3).tolist()} .. {np.round(upper, 3).tolist()} m', flush=True)
+          f'{settings.mode}, task {settings.task}, aggregate {o("aggregate")}; tuning '
+          f'{len(labels)} coordinate(s) in the box {box}'
+          + ('' if fitness.position_only else
+             f'; the chain on {getattr(evaluator, "workers", 1)} worker(s)'), flush=True)
     started = time.monotonic()
+    budget = max(settings.max_evals, settings.swarm_size)
 
     def progress(k, best_x, best_f):
+        spent = time.monotonic() - started
+        done = min(1.0, max(fitness.evaluations / budget, k / settings.max_iter))
+        eta = f', ETA {spent * (1.0 - done) / done:.0f} s' if done > 0.0 else ''
         print(f'optimizer: iteration {k}/{settings.max_iter}: best fitness {best_f:.6g} at '
-              f'{np.round(best_x, 4).tolist()} m ({fitness.evaluations} evaluations, '
-              f'{time.monotonic() - started:.1f} s)', flush=True)
+              f'{np.round(best_x, 4).tolist()} ({fitness.evaluations} evaluations, '
+              f'{spent:.1f} s{eta})', flush=True)
 
-    common = float(fitness(config.common_washout_position_m[None, :])[0])
+    common = float(fitness(fitness.reference_point[None, :])[0])
     result = optimise(fitness, settings, lower, upper, progress)
     _INTERRUPTS.armed = False
     settled = settle_position(fitness, settings, result, lower, upper)
-    notes = settled_lines(settled, lower, upper, settings.flat_tolerance)
+    notes = settled_lines(settled, lower, upper, settings.flat_tolerance, labels)
+    tuned, position = fitness.candidate(settled.x)
+    tuned_config = config_from_parameters({**params, **tuned})
+    figures = fitness.evaluate(settled.x[None])[1][0]
     interrupted = 'interrupt' in result.message.lower() or _INTERRUPTS.count > 0
     info = {'bags': bags, 'topic': o('topic'), 'mode': settings.mode, 'task': settings.task,
             'aggregate': o('aggregate'), 'params_files': o('params_file'),
-            'search_lower_m': np.asarray(lower).tolist(),
-            'search_upper_m': np.asarray(upper).tolist(),
+            'tuned': labels,
+            'search_lower': {a: float(v) for a, v in zip(labels, lower)},
+            'search_upper': {a: float(v) for a, v in zip(labels, upper)},
             'common_washout_position_m': config.common_washout_position_m.tolist(),
+            'configured_washout_position_m': config.washout_position_m.tolist(),
             'fitness_at_common_position': common,
+            'constraints': None if figures is None else {
+                'max_tilt_rate_rad_s': settings.max_tilt_rate_rad_s,
+                'max_limited_share': settings.max_limited_share,
+                'max_false_cue_share': settings.max_false_cue_share,
+                'at_optimum': dict(zip(bags, figures))},
             'summary': f'{settings.method} over {", ".join(bags)} ({settings.mode}, '
                        f'{settings.task}); {result.message}'}
-    info['fidelity'] = fidelity_report(config, trajectories, bags, settled.x)
-    write_result(result, settled, o('output'), o('history'), info, notes)
+    info['fidelity'] = fidelity_report(config, trajectories, bags, position, tuned_config)
+    write_result(result, settled, tuned, labels, o('output'), o('history'), info, notes)
     for line in notes:
         print(f'optimizer: {"WARNING " if "bound" in line else ""}{line}', flush=True)
-    print(f'optimizer: best washout_position {np.round(settled.x, 4).tolist()} m, fitness '
-          f'{settled.fun:.6g} (common position: {common:.6g}); wrote {o("output")} and '
-          f'{o("history")}', flush=True)
+    shown = ', '.join(f'{k} {np.round(v, 4).tolist()}' for k, v in tuned.items())
+    print(f'optimizer: best {shown}, fitness {settled.fun:.6g} (common position, configured '
+          f'tuning: {common:.6g}); wrote {o("output")} and {o("history")}', flush=True)
     for bag, doc in info['fidelity'].items():
         for where in ('common', 'optimum'):
             for line in doc[where]['summary']:
@@ -367,7 +458,7 @@ def _run(node):
         return EXIT_INTERRUPTED
     if not o('push'):
         return EXIT_OK
-    code, message = push_position(node, o('target_node'), settled.x, o('service_timeout_s'))
+    code, message = push_position(node, o('target_node'), tuned, o('service_timeout_s'))
     if _INTERRUPTS.count:
         print('optimizer: interrupted while pushing; the result is written', file=sys.stderr,
               flush=True)

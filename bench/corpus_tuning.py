@@ -1,0 +1,144 @@
+"""Co-tuning over a corpus of bags, held-out bags apart, on 1 and 2 Dask workers.
+
+The corpus: ``scenarios.corpus_scenario`` of every kind (launch and braking, lane changes,
+slaloms over rough ground, curves, motorway drifts on rough roads) at 100 Hz, 20 s each,
+seeds 1-4 for training (20 bags) and seed 0 of each kind held out (5 bags), written as bags
+and read back the way the optimizer reads them. The co-tuning: ``config/washout.yaml`` with
+``config/cotune.yaml`` on top (the washout position, the translational scales and cut-offs
+and the tilt gains; fidelity weights; the tilt and limit constraints), the default ACPSO,
+worst case over the training bags (``aggregate max``), ``--evals`` evaluations, seed 0, then
+settled as the optimizer settles. Run once in this process and once on an embedded Dask
+``LocalCluster`` of 2 workers: the results must be the same.
+
+Printed: per bag, the driver's perceived specific-force MSE ratio to standing still for the
+shipped default and the co-tuned result, the same for angular velocity, with the co-tuned
+tilt rate and limited share; then the
+worst ratios of training and held-out bags, and the wall times. Ends with one line of
+``name=value`` pairs including ``heldout_worst_ratio_default``, ``heldout_worst_ratio_cotuned``,
+``train_worst_ratio_default``, ``train_worst_ratio_cotuned``, ``max_tilt_rate_deg_s``,
+``max_limited_share``, ``wall_s_1_worker``, ``wall_s_2_workers``, ``same_result``.
+
+Run: ``python bench/corpus_tuning.py [--evals 1000]`` (several minutes on 2 cores).
+"""
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+from washout_ros.bag import read_imu  # noqa: E402
+from washout_ros.cluster import open_evaluator  # noqa: E402
+from washout_ros.core import config as cfg  # noqa: E402
+from washout_ros.core.chain import config_from_parameters, simulate  # noqa: E402
+from washout_ros.core.fitness import fitness_settings  # noqa: E402
+from washout_ros.core.optimize import minimize, settle  # noqa: E402
+from washout_ros.core.scenarios import CORPUS_KINDS, corpus_scenario  # noqa: E402
+from washout_ros.core.tuning import constraint_values, TuningFitness  # noqa: E402
+from washout_ros.make_bags import START_NS, write_imu_bag  # noqa: E402
+
+TRAIN_SEEDS = (1, 2, 3, 4)
+HELD_OUT_SEED = 0
+
+
+def write_corpus(folder, rate_hz):
+    names = {'train': [], 'held_out': []}
+    for kind in CORPUS_KINDS:
+        for seed in (HELD_OUT_SEED,) + TRAIN_SEEDS:
+            sc = corpus_scenario(kind, seed, rate_hz)
+            path = os.path.join(folder, sc.name)
+            stamps = START_NS + np.arange(sc.t.size, dtype=np.int64) * int(round(1e9 / rate_hz))
+            write_imu_bag(path, stamps, sc.specific_force, sc.angular_velocity)
+            names['held_out' if seed == HELD_OUT_SEED else 'train'].append(path)
+    return names
+
+
+def read(paths):
+    out = []
+    for path in paths:
+        s = read_imu(path, 'vehicle/imu')
+        out.append((s.stamp_ns, s.specific_force, s.angular_velocity))
+    return out
+
+
+def tune(params, settings, trajectories, workers):
+    with open_evaluator(workers) as evaluator:
+        fit = TuningFitness(params, trajectories, settings.mode, settings.task,
+                            aggregate='worst', settings=settings, evaluator=evaluator)
+        t0 = time.perf_counter()
+        r = minimize(fit, fit.lower, fit.upper, method=settings.method,
+                     swarm_size=settings.swarm_size, max_iter=settings.max_iter,
+                     max_evals=settings.max_evals, seed=settings.seed)
+        st = settle(fit, r.x, fit.lower, fit.upper, fit.reference_point,
+                    settings.flat_tolerance, settings.sensitivity_step)
+        wall = time.perf_counter() - t0
+        configured = float(fit(fit.reference_point[None])[0])
+        return fit, st, wall, configured
+
+
+def rate(params, overrides, trajectory):
+    config = config_from_parameters({**params, **overrides})
+    res = simulate(config, *trajectory)
+    figures = constraint_values(res, trajectory[2], ['driver'], config.method)
+    figures['ratio_w'] = res.fidelity['driver'].ratio_angular_velocity
+    return res.fidelity['driver'].ratio_specific_force, figures
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--evals', type=int, default=1000)
+    parser.add_argument('--rate-hz', type=float, default=100.0)
+    args = parser.parse_args(argv)
+    params = cfg.load_parameters(cfg.default_config_path())
+    params.update(cfg.load_parameters(cfg.default_config_path('cotune.yaml')))
+    settings = fitness_settings(params).replace(max_evals=args.evals)
+    with tempfile.TemporaryDirectory() as folder:
+        names = write_corpus(folder, args.rate_hz)
+        train, held = read(names['train']), read(names['held_out'])
+    print(f'corpus: {len(train)} training bags, {len(held)} held out, {args.rate_hz:g} Hz; '
+          f'tuning {", ".join(settings.tune)}; {settings.max_evals} evaluations', flush=True)
+    runs = {}
+    for workers in (1, 2):
+        fit, st, wall, configured = tune(params, settings, train, workers)
+        runs[workers] = (fit, st, wall)
+        print(f'{workers} worker(s): {wall:.1f} s, fitness {st.fun:.5g} (configured: '
+              f'{configured:.5g})', flush=True)
+    fit, st, _ = runs[1]
+    same = bool(np.array_equal(runs[1][1].x, runs[2][1].x) and runs[1][1].fun == runs[2][1].fun)
+    tuned = fit.candidate(st.x)[0]
+    print('co-tuned: ' + ', '.join(f'{k} {np.round(v, 4).tolist()}' for k, v in tuned.items()))
+    worst = {'train': [0.0, 0.0], 'held_out': [0.0, 0.0]}
+    max_tilt = max_limited = 0.0
+    for part, paths, trajs in (('train', names['train'], train),
+                               ('held_out', names['held_out'], held)):
+        for path, tr in zip(paths, trajs):
+            base, base_figures = rate(params, {}, tr)
+            ratio, figures = rate(params, tuned, tr)
+            worst[part] = [max(worst[part][0], base), max(worst[part][1], ratio)]
+            max_tilt = max(max_tilt, np.degrees(figures['tilt_rate_rad_s']))
+            max_limited = max(max_limited, figures['limited_share'])
+            print(f'  {part:8s} {os.path.basename(path):18s} default {base:.3f}  co-tuned '
+                  f'{ratio:.3f}  (angular velocity {base_figures["ratio_w"]:.3f} -> '
+                  f'{figures["ratio_w"]:.3f})  tilt '
+                  f'{np.degrees(figures["tilt_rate_rad_s"]):.2f} deg/s  limited '
+                  f'{100 * figures["limited_share"]:.1f} %')
+    print(f'worst ratio to standing still: training {worst["train"][0]:.3f} -> '
+          f'{worst["train"][1]:.3f}, held out {worst["held_out"][0]:.3f} -> '
+          f'{worst["held_out"][1]:.3f} (target: held out at least 25 % below the default)')
+    print(f'corpus_tuning heldout_worst_ratio_default={worst["held_out"][0]:.4f} '
+          f'heldout_worst_ratio_cotuned={worst["held_out"][1]:.4f} '
+          f'train_worst_ratio_default={worst["train"][0]:.4f} '
+          f'train_worst_ratio_cotuned={worst["train"][1]:.4f} '
+          f'max_tilt_rate_deg_s={max_tilt:.2f} max_limited_share={max_limited:.4f} '
+          f'wall_s_1_worker={runs[1][2]:.1f} wall_s_2_workers={runs[2][2]:.1f} '
+          f'same_result={same}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,156 @@
+"""Co-tuning (core/tuning.py): the washout position and cueing parameters together.
+
+Checked against an independent path: the candidate's configuration built by hand
+(``dataclasses.replace`` of the parsed WashoutParameters, not the ROS-parameter route the
+fitness takes), one ``simulate()``, and eq. 9 written out as in test_fitness.by_hand.
+"""
+
+import dataclasses
+
+import numpy as np
+from numpy.testing import assert_allclose
+import pytest
+
+from washout_ros.core import config as cfg
+from washout_ros.core.chain import config_from_parameters, simulate
+from washout_ros.core.errors import ConfigError
+from washout_ros.core.fitness import fitness_settings
+from washout_ros.core.optimize import settle
+from washout_ros.core.platform import leg_lengths
+from washout_ros.core.scenarios import make_scenario
+from washout_ros.core.tuning import TuningFitness
+
+
+@pytest.fixture(scope='module')
+def params():
+    return cfg.load_parameters(cfg.default_config_path())
+
+
+@pytest.fixture(scope='module')
+def lane():
+    s = make_scenario('lane_change', 50.0)
+    return s.t, s.specific_force, s.angular_velocity
+
+
+def _fitness(params, traj, *tune, **changes):
+    s = fitness_settings(params).replace(tune=tune, **changes)
+    return TuningFitness(params, [traj], settings=s)
+
+
+def _by_hand(config, tuned_config, traj, r, name='driver', m=0.01):
+    """Eq. 9 (with 2 - r), every term against the configured tuning at the common position."""
+    def figures(c, x):
+        res = simulate(c, *traj, x)
+        fid = res.fidelity[name]
+        lengths = leg_lengths(c.platform, res.commanded_pose)
+        half = 0.5 * (c.platform.max_length_m - c.platform.min_length_m)
+        s = np.concatenate([lengths.min(0) - c.platform.min_length_m,
+                            c.platform.max_length_m - lengths.max(0)]) / half
+        usage = np.mean(np.abs(res.lengths_m - c.platform.neutral_lengths_m).sum(1))
+        return usage, fid.mse_specific_force, fid.correlation_specific_force, s
+
+    u0, f0, r0, _ = figures(config, config.platform_centre_m)
+    u, f, rr, s = figures(tuned_config, r)
+    return u / u0 + (2.0 - rr) / (2.0 - r0) + f / f0 + m * np.sum(1.0 / s - 1.0)
+
+
+def test_a_cotuned_candidate_is_the_chain_with_those_parameters(params, lane):
+    fit = _fitness(params, lane, 'washout_position', 'tilt.scale', 'translation.cutoff_rad_s[1]')
+    assert fit.labels == ['washout_position[0]', 'washout_position[1]', 'washout_position[2]',
+                          'tilt.scale[0]', 'tilt.scale[1]', 'translation.cutoff_rad_s[1]']
+    x = np.array([0.4, 0.1, -0.2, 0.3, 0.25, 2.5])
+    overrides, r = fit.candidate(x)
+    assert overrides['tilt.scale'] == [0.3, 0.25]
+    assert overrides['translation.cutoff_rad_s'] == [
+        params['translation.cutoff_rad_s'][0], 2.5, params['translation.cutoff_rad_s'][2]]
+    config = config_from_parameters(params)
+    washout = config.washout
+    tuned = dataclasses.replace(config, washout=dataclasses.replace(
+        washout, tilt_scale=np.array([0.3, 0.25]),
+        translation_cutoff_rad_s=np.array([washout.translation_cutoff_rad_s[0], 2.5,
+                                           washout.translation_cutoff_rad_s[2]])))
+    assert_allclose(fit(x[None])[0], _by_hand(config, tuned, lane, r), rtol=1e-10)
+    # at the configured values and the common position: the position-only fitness there
+    ref = fit.reference_point
+    assert_allclose(ref[:3], config.platform_centre_m)
+    assert_allclose(ref[3:], [*washout.tilt_scale, washout.translation_cutoff_rad_s[1]])
+    position = _fitness(params, lane, 'washout_position')
+    assert position.position_only and not fit.position_only
+    assert_allclose(fit(ref[None])[0], position(position.reference_point[None])[0],
+                    rtol=1e-9)
+
+
+def test_constraints_make_a_candidate_infeasible(params, lane):
+    # tilt fast and far (scale 1, rate up to 4 deg/s), against a 3.6 deg/s threshold (the
+    # configured tuning tilts at 3.2 deg/s here, scale 1 at its 4 deg/s rate limit)
+    fit = _fitness(params, lane, 'tilt.scale', max_tilt_rate_rad_s=np.radians(3.6))
+    f, figures = fit.evaluate(np.array([[1.0, 1.0], fit.reference_point]))
+    tilt = [fig[0]['tilt_rate_rad_s'] for fig in figures]
+    assert tilt[0] > np.radians(3.6) > tilt[1]
+    assert f[0] >= fit.settings.penalty_infeasible
+    # graded: the value grows with the relative excess
+    assert f[0] == pytest.approx(
+        fit.settings.penalty_infeasible * (tilt[0] / np.radians(3.6)), rel=1e-12)
+    assert f[1] < 10.0
+    # a limited-share threshold of 0 makes any cut infeasible; none is cut here
+    assert figures[1][0]['limited_share'] == 0.0
+
+
+def test_a_parameter_the_motion_does_not_excite_is_held_at_its_configured_value(params, lane):
+    # the lane change has no surge to speak of: the pitch tilt's gain (tilt.scale[0], fed by
+    # the surge force) changes the fitness by almost nothing, the roll tilt's by a lot
+    fit = _fitness(params, lane, 'tilt.scale')
+    x = np.array([0.9, 0.3])
+    st = settle(fit, x, fit.lower, fit.upper, fit.reference_point, 1e-3)
+    assert st.held.tolist() == [True, False]
+    assert st.x.tolist() == [params['tilt.scale'][0], 0.3]
+
+
+def test_bad_tuning_requests_say_what_to_change(params, lane):
+    with pytest.raises(ConfigError, match='close: tilt.scale'):
+        _fitness(params, lane, 'tilt.scal')
+    with pytest.raises(ConfigError, match='has 2 axes'):
+        _fitness(params, lane, 'tilt.scale[2]')
+    with pytest.raises(ConfigError, match='outside its tuning bounds'):
+        _fitness(params, lane, 'tilt.scale', upper={'tilt.scale': [0.1, 0.1]})
+    with pytest.raises(ConfigError, match='no lower bound for mpc.horizon_s'):
+        _fitness(params, lane, 'mpc.horizon_s')
+    with pytest.raises(ConfigError, match='twice'):
+        _fitness(params, lane, 'tilt.scale', 'tilt.scale[0]')
+    # bounds from the parameter file's optimizer.lower / optimizer.upper groups
+    s = fitness_settings({**params, 'optimizer.tune': ['mpc.horizon_s'],
+                          'optimizer.lower.mpc.horizon_s': 0.6,
+                          'optimizer.upper.mpc.horizon_s': 2.0})
+    assert s.lower == {'mpc.horizon_s': 0.6} and s.upper == {'mpc.horizon_s': 2.0}
+    fit = TuningFitness(params, [lane], settings=s)
+    assert fit.labels == ['mpc.horizon_s'] and fit.lower.tolist() == [0.6]
+    assert fit.candidate([1.5])[0] == {'mpc.horizon_s': 1.5}
+
+
+def test_two_dask_workers_give_the_in_process_result_exactly(params, lane):
+    # the same seed, the same swarm, the same chain: only where it runs differs
+    pytest.importorskip('distributed')
+    from washout_ros.cluster import open_evaluator
+    from washout_ros.core.optimize import minimize
+
+    short = tuple(a[:600] for a in lane)      # 12 s at 50 Hz
+    s = fitness_settings(params).replace(tune=('washout_position[2]', 'tilt.scale[1]'))
+    results = []
+    for workers in (1, 2):
+        with open_evaluator(workers) as evaluator:
+            assert evaluator.workers == workers
+            fit = TuningFitness(params, [short, lane], settings=s, evaluator=evaluator)
+            r = minimize(fit, fit.lower, fit.upper, swarm_size=6, max_iter=3, max_evals=30,
+                         seed=3)
+            results.append((r.x.copy(), r.fun, r.history_best.copy()))
+    assert np.array_equal(results[0][0], results[1][0])
+    assert results[0][1] == results[1][1]
+    assert np.array_equal(results[0][2], results[1][2])
+
+
+def test_open_evaluator_refuses_what_cannot_run():
+    from washout_ros.cluster import open_evaluator
+
+    with pytest.raises(ConfigError, match='workers must be an integer >= 1'):
+        with open_evaluator(0):
+            pass
