@@ -20,6 +20,11 @@ run while numpy's BLAS threads still spin, about 2.5 times slower); best of ``--
 
 Target (issue): >= 5,000 evaluations/s at 100 Hz and >= 500/s at 1 kHz, single occupant.
 
+Then co-tuning (the washout position with the translational scales and the tilt gains,
+:class:`~washout_ros.core.tuning.TuningFitness`): one ``simulate()`` per candidate, in this
+process (``cotune_100hz_evals_s``, ``cotune_1khz_evals_s``; issue 12's target, 4,000/s and
+400/s, needs the swarm kernel to take per-particle filter parameters, which it does not).
+
 The washout runs as configured (``gravity_mode 'reid_nahon'`` by default, whose translational
 channel the swarm runs per particle); ``--gravity-mode paper`` measures the paper's linear form
 instead (the whole translation precomputed), which shows what the per-particle channel costs.
@@ -44,13 +49,19 @@ import numpy as np
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
+from washout_ros.core import config as cfg  # noqa: E402
 from washout_ros.core.chain import load_config  # noqa: E402
 from washout_ros.core.config import default_config_path  # noqa: E402
 from washout_ros.core.fidelity import actuator_usage  # noqa: E402
-from washout_ros.core.fitness import load_fitness_settings, WashoutFitness  # noqa: E402
+from washout_ros.core.fitness import (  # noqa: E402
+    fitness_settings,
+    load_fitness_settings,
+    WashoutFitness,
+)
 from washout_ros.core.perception import Perception  # noqa: E402
 from washout_ros.core.platform import PoseLimiter  # noqa: E402
 from washout_ros.core.scenarios import make_scenario  # noqa: E402
+from washout_ros.core.tuning import TuningFitness  # noqa: E402
 from washout_ros.core.washout import GRAVITY_MODES, WashoutFilter  # noqa: E402
 
 SWARM = 30
@@ -120,6 +131,26 @@ def measure(config_name, mode, rate_hz, repeats, reference_particles, gravity_mo
     return fast_rate, step_rate, slow_rate, err
 
 
+def measure_cotune(rate_hz):
+    """Co-tuning (:class:`~washout_ros.core.tuning.TuningFitness`, the washout position with
+    the translational scales and the tilt gains): one ``simulate()`` per candidate in this
+    process, the path co-tuning takes; its evaluations per second."""
+    params = cfg.load_parameters(default_config_path())
+    settings = fitness_settings(params).replace(
+        tune=('washout_position', 'translation.scale', 'tilt.scale'))
+    sc = make_scenario('fig6', rate_hz, 20.0)
+    fit = TuningFitness(params, [(sc.t, sc.specific_force, sc.angular_velocity)],
+                        settings=settings)
+    X = np.random.default_rng(0).uniform(fit.lower, fit.upper, (SWARM, fit.lower.size))
+    fit(X[:2])
+    t0 = time.perf_counter()
+    fit(X)
+    rate = SWARM / (time.perf_counter() - t0)
+    print(f'co-tuning {len(fit.labels)} coordinates {rate_hz:6.0f} Hz: {rate:7.1f} evals/s '
+          '(one simulate() per candidate, in this process; --workers N spreads them)')
+    return rate
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--repeats', type=int, default=20, help='timed swarm calls (best of)')
@@ -133,6 +164,7 @@ def main(argv=None):
         for rate in (100.0, 1000.0):
             out[mode, rate] = measure(name, mode, rate, args.repeats,
                                       10 if rate < 500 else 3, args.gravity_mode)
+    cotune = {rate: measure_cotune(rate) for rate in (100.0, 1000.0)}
     worst = max(v[3] for v in out.values())
     ok = out['single', 100.0][0] >= 5000 and out['single', 1000.0][0] >= 500
     print()
@@ -143,7 +175,9 @@ def main(argv=None):
              f'ratio_per_sample_100hz={out["single", 100.0][0] / out["single", 100.0][1]:.0f}',
              f'ratio_per_sample_1khz={out["single", 1000.0][0] / out["single", 1000.0][1]:.0f}',
              f'ratio_simulate_100hz={out["single", 100.0][0] / out["single", 100.0][2]:.0f}',
-             f'max_rel_diff={worst:.1e}', f'target_met={ok}', f'values_agree={worst < 1e-9}']
+             f'max_rel_diff={worst:.1e}', f'target_met={ok}', f'values_agree={worst < 1e-9}',
+             f'cotune_100hz_evals_s={cotune[100.0]:.0f}',
+             f'cotune_1khz_evals_s={cotune[1000.0]:.0f}']
     print(' '.join(pairs))
     return 0 if worst < 1e-9 else 1
 

@@ -19,7 +19,13 @@ Prints median and worst best-fitness and the success count per method and proble
 summary line of name=value pairs. ``target_met``: acpso succeeded on every seed of every problem
 with a median no worse than de's (to within ``MEDIAN_TOL``, 1e-9 of f*).
 
-Run: ``python bench/optimisers.py [--seeds 10]`` from the package root (a few minutes).
+With ``--cotune``: the co-tuning problem instead (``config/washout.yaml`` with
+``config/cotune.yaml``, 14 coordinates, worst case over the lane change and the rough slalom),
+``acpso`` against ``de`` at ``--budget`` evaluations (400) per run, seeds 0-9; DE's population
+about 30 members whatever the dimension (``popsize = 30 // D``).
+
+Run: ``python bench/optimisers.py [--seeds 10]`` from the package root (a few minutes);
+``python bench/optimisers.py --cotune`` (about 10 minutes).
 """
 
 import argparse
@@ -36,11 +42,17 @@ sys.path.insert(0, ROOT)
 # the budget-enforcing wrapper is the synthetic benchmark's (same folder, on sys.path[0])
 from optimisers_synthetic import Counted  # noqa: E402
 
+from washout_ros.core import config as cfg  # noqa: E402
 from washout_ros.core.chain import load_config  # noqa: E402
 from washout_ros.core.config import default_config_path  # noqa: E402
-from washout_ros.core.fitness import load_fitness_settings, WashoutFitness  # noqa: E402
+from washout_ros.core.fitness import (  # noqa: E402
+    fitness_settings,
+    load_fitness_settings,
+    WashoutFitness,
+)
 from washout_ros.core.optimize import minimize  # noqa: E402
 from washout_ros.core.scenarios import make_scenario  # noqa: E402
+from washout_ros.core.tuning import TuningFitness  # noqa: E402
 
 BUDGET = 1500
 REL_TOL = 1e-3
@@ -53,23 +65,57 @@ MEDIAN_TOL = 1e-9
 SWARM = 30
 
 
-def run_swarm(method, fit, seed):
-    counted = Counted(fit, BUDGET)
+def run_swarm(method, fit, seed, budget=BUDGET):
+    counted = Counted(fit, budget)
     res = minimize(counted, fit.lower, fit.upper, method=method, swarm_size=SWARM,
-                   max_iter=10 ** 6, max_evals=BUDGET, seed=seed)
-    assert counted.nfev == res.nfev <= BUDGET
+                   max_iter=10 ** 6, max_evals=budget, seed=seed)
+    assert counted.nfev == res.nfev <= budget
     return res.fun
 
 
-def run_de(fit, seed):
-    counted = Counted(fit, BUDGET)
-    popsize = SWARM // 3
+def run_de(fit, seed, budget=BUDGET):
+    # scipy's popsize multiplies the dimension: about SWARM members whatever the dimension
+    counted = Counted(fit, budget)
+    dims = fit.lower.size
+    popsize = max(1, SWARM // dims)
     scipy.optimize.differential_evolution(
         lambda xt: counted(np.ascontiguousarray(xt.T)), list(zip(fit.lower, fit.upper)),
-        popsize=popsize, maxiter=BUDGET // SWARM - 1, tol=0.0, atol=0.0, polish=False,
-        vectorized=True, updating='deferred', rng=np.random.default_rng(seed))
-    assert counted.nfev <= BUDGET
+        popsize=popsize, maxiter=budget // (popsize * dims) - 1, tol=0.0, atol=0.0,
+        polish=False, vectorized=True, updating='deferred', rng=np.random.default_rng(seed))
+    assert counted.nfev <= budget
     return counted.best
+
+
+def cotune_problem():
+    """Co-tuning: ``config/washout.yaml`` with ``config/cotune.yaml`` (14 coordinates), worst
+    case over the bundled lane change and rough slalom (20 s at 100 Hz)."""
+    params = cfg.load_parameters(default_config_path())
+    params.update(cfg.load_parameters(default_config_path('cotune.yaml')))
+    trajs = [(sc.t, sc.specific_force, sc.angular_velocity)
+             for sc in (make_scenario(n, 100.0, 20.0) for n in ('lane_change', 'slalom_rough'))]
+    return TuningFitness(params, trajs, aggregate='worst', settings=fitness_settings(params))
+
+
+def main_cotune(seeds, budget):
+    """ACPSO against differential evolution on the co-tuning problem, equal budget."""
+    fit = cotune_problem()
+    t0 = time.perf_counter()
+    vals = {'acpso': np.array([run_swarm('acpso', fit, s, budget) for s in seeds]),
+            'de': np.array([run_de(fit, s, budget) for s in seeds])}
+    f_star = min(v.min() for v in vals.values())
+    configured = float(fit(fit.reference_point[None])[0])
+    print(f'co-tuning, {fit.lower.size} coordinates ({", ".join(fit.labels)}), worst case over '
+          f'lane_change and slalom_rough, {budget} evaluations, seeds 0-{len(seeds) - 1}: '
+          f'f* = {f_star:.5f} (configured tuning: {configured:.5f})')
+    for m, v in vals.items():
+        ok = int(np.sum(v <= f_star * (1.0 + REL_TOL)))
+        print(f'  {m:6s} median {np.median(v):.5f} worst {v.max():.5f} best {v.min():.5f} '
+              f'within 0.1 % of f*: {ok}/{len(v)}')
+    gap = (np.median(vals['acpso']) - np.median(vals['de'])) / abs(f_star)
+    print(f'cotune budget={budget} seeds={len(seeds)} acpso_median={np.median(vals["acpso"]):.5f} '
+          f'de_median={np.median(vals["de"]):.5f} median_gap_vs_de={gap:+.3e} '
+          f'configured={configured:.5f} elapsed_s={time.perf_counter() - t0:.1f}')
+    return 0
 
 
 def pyswarms_runner():
@@ -104,8 +150,14 @@ def problems():
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--seeds', type=int, default=10, help='runs per method (10)')
+    parser.add_argument('--cotune', action='store_true',
+                        help='the co-tuning problem instead (acpso against de)')
+    parser.add_argument('--budget', type=int, default=400,
+                        help='evaluations per run of --cotune (400)')
     args = parser.parse_args(argv)
     seeds = range(args.seeds)
+    if args.cotune:
+        return main_cotune(seeds, args.budget)
     methods = {'acpso': lambda f, s: run_swarm('acpso', f, s),
                'acpso-paper': lambda f, s: run_swarm('acpso-paper', f, s),
                'pso': lambda f, s: run_swarm('pso', f, s),

@@ -156,6 +156,20 @@ def test_cotuning_pushes_every_tuned_parameter_at_once(bags, tmp_path):
     assert 'tilt.scale' in proc.stdout and 'read back' in proc.stdout
 
 
+def test_a_search_that_finds_nothing_better_keeps_the_configuration(bags, tmp_path):
+    # fig6 has no yaw: the yaw scale cannot change the fitness, so the search cannot beat the
+    # configured value; it is written back unchanged, with a warning
+    out = tmp_path / 'best.yaml'
+    # (one axis: the plain option, or -p "tune:=['rotation.scale[2]']" quoted for YAML)
+    proc = _optimizer(unique_domain_id(88), f'bag:={bags[0]}', "tune:=['rotation.scale[2]']",
+                      'max_iter:=1', 'swarm_size:=4', 'push:=false', f'output:={out}',
+                      f'history:={tmp_path / "h.json"}')
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert 'WARNING the search found nothing better than the configured values' in proc.stdout
+    written = yaml.safe_load(out.read_text())['/**']['ros__parameters']['rotation']['scale']
+    assert written == cfg.load_parameters(cfg.default_config_path())['rotation.scale']
+
+
 def test_replay_with_the_written_yaml(bags, tmp_path):
     out = tmp_path / 'best.yaml'
     proc = _optimizer(unique_domain_id(84), 'push:=false', f'output:={out}',

@@ -672,8 +672,9 @@ def settle(fitness, x, lower, upper, reference, tolerance, step=0.05, bound_tole
         fun = float(np.asarray(fitness(out[None, :]), dtype=float).reshape(-1)[0])
         nfev += 1
     near = bound_tolerance * width
-    on_bound = ['lower' if out[i] - lo[i] <= near[i] else 'upper' if hi[i] - out[i] <= near[i]
-                else '' for i in range(d)]
+    # a held coordinate is where the reference is, not where the fitness took it
+    on_bound = ['' if held[i] else 'lower' if out[i] - lo[i] <= near[i] else
+                'upper' if hi[i] - out[i] <= near[i] else '' for i in range(d)]
     return Settled(out, float(fun), sensitivity, held, on_bound, float(f_x), nfev)
 
 

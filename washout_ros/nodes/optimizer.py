@@ -44,6 +44,7 @@ options; one line on stderr); 3 written, but no ``target_node`` answered within
 """
 
 import argparse
+from dataclasses import replace
 import json
 import math
 import signal
@@ -422,6 +423,13 @@ def _search(node, params, config, settings, trajectories, evaluator):
     _INTERRUPTS.armed = False
     settled = settle_position(fitness, settings, result, lower, upper)
     notes = settled_lines(settled, lower, upper, settings.flat_tolerance, labels)
+    if not settled.fun < common:
+        # a short search over many coordinates can end worse than where it started: then the
+        # configured values (the common position) stay, and nothing changes in the graph
+        settled = replace(settled, x=fitness.reference_point.copy(), fun=common,
+                          on_bound=[''] * len(labels))
+        notes.append(f'the search found nothing better than the configured values (fitness '
+                     f'{result.fun:.6g} against {common:.6g}): they are kept')
     tuned, position = fitness.candidate(settled.x)
     tuned_config = config_from_parameters({**params, **tuned})
     figures = fitness.evaluate(settled.x[None])[1][0]
@@ -444,7 +452,8 @@ def _search(node, params, config, settings, trajectories, evaluator):
     info['fidelity'] = fidelity_report(config, trajectories, bags, position, tuned_config)
     write_result(result, settled, tuned, labels, o('output'), o('history'), info, notes)
     for line in notes:
-        print(f'optimizer: {"WARNING " if "bound" in line else ""}{line}', flush=True)
+        warn = 'bound' in line or 'nothing better' in line
+        print(f'optimizer: {"WARNING " if warn else ""}{line}', flush=True)
     shown = ', '.join(f'{k} {np.round(v, 4).tolist()}' for k, v in tuned.items())
     print(f'optimizer: best {shown}, fitness {settled.fun:.6g} (common position, configured '
           f'tuning: {common:.6g}); wrote {o("output")} and {o("history")}', flush=True)
