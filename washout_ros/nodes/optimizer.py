@@ -381,8 +381,10 @@ def _run(node):
     config = config_from_parameters(params)
     settings = _settings(node, params)
     trajectories = _read(bags, o('topic'))
-    with open_evaluator(o('workers'), o('scheduler')) as evaluator:
-        return _search(node, params, config, settings, trajectories, evaluator)
+    # the washout position alone runs its compiled kernel here: no cluster to start
+    alone = settings.tune == ('washout_position',)
+    with open_evaluator(1 if alone else o('workers'), '' if alone else o('scheduler')) as ev:
+        return _search(node, params, config, settings, trajectories, ev)
 
 
 def _search(node, params, config, settings, trajectories, evaluator):
