@@ -32,6 +32,7 @@ sample by sample; :mod:`washout_ros.core.fidelity` compares them.
 """
 
 from dataclasses import dataclass, field
+import functools
 
 import numba
 import numpy as np
@@ -99,6 +100,13 @@ class Occupant:
         object.__setattr__(self, 'head_position_m', r)
 
 
+def _read_only(system):
+    for m in (system.A, system.B, system.C, system.D):
+        m.setflags(write=False)
+    return system
+
+
+@functools.lru_cache(maxsize=16)
 def vehicle_head_motion_system(cutoff_hz):
     """The simulator side's derivative lag, applied to the vehicle side.
 
@@ -121,9 +129,11 @@ def vehicle_head_motion_system(cutoff_hz):
     system = ContinuousSystem.block_diag([force] * 3 + [rate] * 3)
     # outputs were f x, y, z, then (rate, acceleration) per axis
     order = [0, 1, 2, 3, 5, 7, 4, 6, 8]
-    return ContinuousSystem(system.A, system.B, system.C[order], system.D[order], 'tustin')
+    return _read_only(ContinuousSystem(system.A, system.B, system.C[order], system.D[order],
+                                       'tustin'))
 
 
+@functools.lru_cache(maxsize=16)
 def simulator_head_motion_system(n_heads, cutoff_hz):
     """Band-limited derivatives for the simulator side.
 
@@ -132,12 +142,16 @@ def simulator_head_motion_system(n_heads, cutoff_hz):
     through ``s^2 / (tau s + 1)^2``, then Euler-angle rates through ``s / (tau s + 1)``, then
     the gravity through ``1 / (tau s + 1)^2``: the specific force is the sum of two signals that
     both carry the same lag, as the vehicle side's does (:func:`vehicle_head_motion_system`).
+
+    Both systems are built once per process and argument (every chain run needs them) and are
+    read-only.
     """
     tau = 1.0 / (2.0 * np.pi * float(cutoff_hz))
     second = ContinuousSystem.from_tf([1.0, 0.0, 0.0], [tau * tau, 2.0 * tau, 1.0], 'tustin')
     first = derivative_system(cutoff_hz, 1)
     lag = ContinuousSystem.from_tf([1.0], [tau * tau, 2.0 * tau, 1.0], 'tustin')
-    return ContinuousSystem.block_diag([second] * (3 * n_heads) + [first] * 3 + [lag] * 3)
+    return _read_only(ContinuousSystem.block_diag([second] * (3 * n_heads) + [first] * 3
+                                                  + [lag] * 3))
 
 
 @numba.njit(cache=True)

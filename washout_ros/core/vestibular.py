@@ -83,6 +83,7 @@ The canals start at rest (zero state: a rotation present in the first sample is 
 onset); ``reset(angular_velocity0=...)`` starts them adapted to a constant rotation instead.
 """
 
+import functools
 import math
 import numbers
 
@@ -276,6 +277,28 @@ def _intervals(dt_ns, first_needed):
     return d
 
 
+def _key(value):
+    """A hashable form of a scalar or per-axis model constant (for :func:`_organs`)."""
+    a = np.asarray(value, dtype=float)
+    return float(a) if a.ndim == 0 else tuple(float(v) for v in a.reshape(-1))
+
+
+@functools.lru_cache(maxsize=32)
+def _organs(gain, tau_lead, tau_long, tau_short, unit_dc_gain, c_long, c_short, c_adapt):
+    """The otolith, canal and joint systems of one set of constants, built once per process:
+    every chain run makes a model per occupant and side, and building the systems from their
+    transfer functions cost about 40 % of a 20 s ``simulate()`` at 100 Hz. The matrices are
+    shared, so they are made read-only."""
+    otolith = otolith_system(gain=gain, tau_lead_s=tau_lead, tau_long_s=tau_long,
+                             tau_short_s=tau_short, unit_dc_gain=unit_dc_gain)
+    canal = canal_system(tau_long_s=c_long, tau_short_s=c_short, tau_adapt_s=c_adapt)
+    joint = ContinuousSystem.block_diag([otolith, canal])
+    for system in (otolith, canal, joint):
+        for m in (system.A, system.B, system.C, system.D):
+            m.setflags(write=False)
+    return otolith, canal, joint
+
+
 class VestibularModel:
     """Otoliths and semicircular canals of one occupant, streaming or in blocks.
 
@@ -308,12 +331,15 @@ class VestibularModel:
                  otolith_tau_long_s=OTOLITH_TAU_LONG_S, otolith_tau_short_s=OTOLITH_TAU_SHORT_S,
                  otolith_unit_dc_gain=True, canal_tau_long_s=CANAL_TAU_LONG_S,
                  canal_tau_short_s=CANAL_TAU_SHORT_S, canal_tau_adapt_s=CANAL_TAU_ADAPT_S):
-        self.otolith = otolith_system(
-            gain=otolith_gain, tau_lead_s=otolith_tau_lead_s, tau_long_s=otolith_tau_long_s,
-            tau_short_s=otolith_tau_short_s, unit_dc_gain=bool(otolith_unit_dc_gain))
-        self.canal = canal_system(tau_long_s=canal_tau_long_s, tau_short_s=canal_tau_short_s,
-                                  tau_adapt_s=canal_tau_adapt_s)
-        self.system = ContinuousSystem.block_diag([self.otolith, self.canal])
+        constants = (otolith_gain, otolith_tau_lead_s, otolith_tau_long_s, otolith_tau_short_s,
+                     bool(otolith_unit_dc_gain), canal_tau_long_s, canal_tau_short_s,
+                     canal_tau_adapt_s)
+        try:
+            key = tuple(c if isinstance(c, bool) else _key(c) for c in constants)
+        except (TypeError, ValueError):
+            key = None      # not numbers: the systems' own checks say what is wrong
+        self.otolith, self.canal, self.system = (_organs.__wrapped__(*constants) if key is None
+                                                 else _organs(*key))
         self._filter = StateSpaceFilter(self.system)
         self.reset()
 
