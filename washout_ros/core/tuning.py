@@ -34,10 +34,10 @@ parameters have no default bounds: give them.
 
 Speed: one ``simulate()`` per candidate and trajectory (about 9 ms for 20 s at 100 Hz on this
 machine's cores; with the rest, 80 evaluations/s per core), against thousands per second for
-the washout position alone (its compiled kernel, :class:`~washout_ros.core.fitness.WashoutFitness`), which
-:class:`TuningFitness` uses when only ``washout_position`` is tuned. An evaluator spreads
-the candidates of a batch over a Dask cluster (:mod:`washout_ros.cluster`; ``optimizer
---workers N`` or ``--scheduler ADDRESS``).
+the washout position alone (its compiled kernel,
+:class:`~washout_ros.core.fitness.WashoutFitness`), which :class:`TuningFitness` uses when only
+``washout_position`` is tuned. An evaluator spreads the candidates of a batch over a Dask
+cluster (:mod:`washout_ros.cluster`; ``optimizer --workers N`` or ``--scheduler ADDRESS``).
 """
 
 from dataclasses import dataclass
