@@ -2,6 +2,7 @@
 
 import dataclasses
 
+from hand_fitness import by_hand
 import numpy as np
 from numpy.testing import assert_allclose
 import pytest
@@ -59,24 +60,6 @@ def spaag():
 @pytest.fixture(scope='module')
 def multi(spaag, fig6):
     return WashoutFitness(spaag, [fig6], mode='multi', task='drive')
-
-
-def by_hand(config, traj, x, name, m=0.01):
-    """Eq. 9 as documented, from simulate() outputs only."""
-    def figures(r):
-        res = simulate(config, *traj, r)
-        fid = res.fidelity[name]
-        lengths = leg_lengths(config.platform, res.commanded_pose)
-        half = 0.5 * (config.platform.max_length_m - config.platform.min_length_m)
-        s = np.concatenate([lengths.min(0) - config.platform.min_length_m,
-                            config.platform.max_length_m - lengths.max(0)]) / half
-        return (np.mean(np.abs(res.lengths_m - config.platform.neutral_lengths_m).sum(1)),
-                fid.mse_specific_force, fid.correlation_specific_force, s)
-
-    u0, f0, r0, _ = figures(config.platform_centre_m)
-    u, f, r, s = figures(x)
-    assert np.all(s > 0.0)
-    return u / u0 + (2.0 - r) / (2.0 - r0) + f / f0 + m * np.sum(1.0 / s - 1.0)
 
 
 def test_fitness_equals_hand_computation_from_simulate(single, fig6):

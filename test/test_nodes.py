@@ -702,6 +702,16 @@ def _joint_state_at(stamp_ns, lengths):
     return js
 
 
+def _surge_sine(n):
+    """``n`` samples at 100 Hz from 1 s: stamps (ns) and a 0.5 Hz, 1 m/s^2 surge with
+    gravity."""
+    stamps = (np.arange(n) * 10_000_000 + 10**9).astype(np.int64)
+    t = (stamps - stamps[0]) * 1e-9
+    f = np.tile([0.0, 0.0, G], (stamps.size, 1))
+    f[:, 0] = 1.0 * np.sin(2 * np.pi * 0.5 * t)
+    return stamps, f
+
+
 def test_switching_to_mpc_at_runtime_crossfades_and_then_runs_the_offline_mpc(ros):
     from washout_ros.core.chain import make_cueing, SimulatorConfig
     from washout_ros.core.mpc import MpcParameters
@@ -710,10 +720,7 @@ def test_switching_to_mpc_at_runtime_crossfades_and_then_runs_the_offline_mpc(ro
     poses = ros.collect(PoseStamped, 'platform/pose')
     pub = ros.helper.create_publisher(Imu, 'vehicle/imu', DEEP)
     ros.wait_matched(pub, [])
-    stamps = (np.arange(400) * 10_000_000 + 10**9).astype(np.int64)
-    t = (stamps - stamps[0]) * 1e-9
-    f = np.tile([0.0, 0.0, G], (stamps.size, 1))
-    f[:, 0] = 1.0 * np.sin(2 * np.pi * 0.5 * t)
+    stamps, f = _surge_sine(400)
     w = np.zeros((stamps.size, 3))
     msgs = [_imu(s, a, b) for s, a, b in zip(stamps, f, w)]
     k = 100
@@ -745,10 +752,7 @@ def test_mpc_solves_past_their_budget_fall_back_and_show_on_diagnostics(ros):
     diags = ros.collect(DiagnosticArray, 'diagnostics')
     pub = ros.helper.create_publisher(Imu, 'vehicle/imu', DEEP)
     ros.wait_matched(pub, [])
-    stamps = (np.arange(100) * 10_000_000 + 10**9).astype(np.int64)
-    t = (stamps - stamps[0]) * 1e-9
-    f = np.tile([0.0, 0.0, G], (stamps.size, 1))
-    f[:, 0] = 1.0 * np.sin(2 * np.pi * 0.5 * t)
+    stamps, f = _surge_sine(100)
     msgs = [_imu(s, a, (0.0, 0.0, 0.0)) for s, a in zip(stamps, f)]
     ros.feed(pub, msgs, lambda: node.samples)
     assert ros.spin_until(lambda: len(poses) == len(msgs))

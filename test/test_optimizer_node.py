@@ -6,6 +6,7 @@ through its own parameter client before and after: it must have changed to the v
 written YAML. Without a running target the optimizer says so, exits 3 and still writes.
 """
 
+from contextlib import contextmanager
 import json
 import os
 import signal
@@ -62,8 +63,10 @@ def _read_position(executor, client):
     return list(future.result().values[0].double_array_value)
 
 
-def test_optimizer_sets_the_running_filter(bags, tmp_path):
-    domain = unique_domain_id(83)
+@contextmanager
+def _running_filter(domain, tmp_path):
+    """A washout_filter subprocess on ``domain`` and this test's executor and parameter client
+    for it; everything stopped afterwards."""
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain)
     node = rclpy.create_node('optimizer_test', context=ctx)
@@ -71,22 +74,28 @@ def test_optimizer_sets_the_running_filter(bags, tmp_path):
     executor.add_node(node)
     graph = GraphProcesses(domain, cfg.default_config_path(), executables=['washout_filter'],
                            log_dir=str(tmp_path))
-    out, hist = tmp_path / 'best.yaml', tmp_path / 'history.json'
     try:
         graph.start()
         client = AsyncParameterClient(node, 'washout_filter')
         assert client.wait_for_services(timeout_sec=20.0), graph.alive()
+        yield executor, client
+    finally:
+        graph.stop()
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+
+
+def test_optimizer_sets_the_running_filter(bags, tmp_path):
+    domain = unique_domain_id(83)
+    out, hist = tmp_path / 'best.yaml', tmp_path / 'history.json'
+    with _running_filter(domain, tmp_path) as (executor, client):
         before = _read_position(executor, client)
         proc = _optimizer(domain, f'bag:=[{bags[0]}, {bags[1]}]', 'aggregate:=max',
                           'max_iter:=3', 'swarm_size:=6', f'output:={out}',
                           f'history:={hist}', 'target_node:=washout_filter')
         assert proc.returncode == 0, proc.stdout + proc.stderr
         after = _read_position(executor, client)
-    finally:
-        graph.stop()
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.shutdown(context=ctx)
     written = yaml.safe_load(out.read_text())['/**']['ros__parameters']['washout_position']
     assert after == written
     assert after != before == cfg.load_parameters(cfg.default_config_path())['washout_position']
@@ -120,18 +129,8 @@ def test_cotuning_pushes_every_tuned_parameter_at_once(bags, tmp_path):
     # the washout position and the tilt gains, tuned together on the lane change; the push is
     # one atomic set, read back whole
     domain = unique_domain_id(86)
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=domain)
-    node = rclpy.create_node('cotune_test', context=ctx)
-    executor = make_executor(ctx)
-    executor.add_node(node)
-    graph = GraphProcesses(domain, cfg.default_config_path(), executables=['washout_filter'],
-                           log_dir=str(tmp_path))
     out, hist = tmp_path / 'best.yaml', tmp_path / 'history.json'
-    try:
-        graph.start()
-        client = AsyncParameterClient(node, 'washout_filter')
-        assert client.wait_for_services(timeout_sec=20.0), graph.alive()
+    with _running_filter(domain, tmp_path) as (executor, client):
         proc = _optimizer(domain, f'bag:={bags[1]}', 'tune:=[washout_position, tilt.scale]',
                           'max_iter:=2', 'swarm_size:=6', f'output:={out}',
                           f'history:={hist}', 'target_node:=washout_filter')
@@ -139,11 +138,6 @@ def test_cotuning_pushes_every_tuned_parameter_at_once(bags, tmp_path):
         future = client.get_parameters(['washout_position', 'tilt.scale'])
         assert _spin_until(executor, future.done, 5.0)
         got = [list(v.double_array_value) for v in future.result().values]
-    finally:
-        graph.stop()
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.shutdown(context=ctx)
     written = yaml.safe_load(out.read_text())['/**']['ros__parameters']
     assert got == [written['washout_position'], written['tilt']['scale']]
     doc = json.loads(hist.read_text())

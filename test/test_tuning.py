@@ -2,21 +2,21 @@
 
 Checked against an independent path: the candidate's configuration built by hand
 (``dataclasses.replace`` of the parsed WashoutParameters, not the ROS-parameter route the
-fitness takes), one ``simulate()``, and eq. 9 written out as in test_fitness.by_hand.
+fitness takes), one ``simulate()``, and eq. 9 written out (``hand_fitness.by_hand``).
 """
 
 import dataclasses
 
+from hand_fitness import by_hand
 import numpy as np
 from numpy.testing import assert_allclose
 import pytest
 
 from washout_ros.core import config as cfg
-from washout_ros.core.chain import config_from_parameters, simulate
+from washout_ros.core.chain import config_from_parameters
 from washout_ros.core.errors import ConfigError
 from washout_ros.core.fitness import fitness_settings
 from washout_ros.core.optimize import settle
-from washout_ros.core.platform import leg_lengths
 from washout_ros.core.scenarios import make_scenario
 from washout_ros.core.tuning import TuningFitness
 
@@ -37,23 +37,6 @@ def _fitness(params, traj, *tune, **changes):
     return TuningFitness(params, [traj], settings=s)
 
 
-def _by_hand(config, tuned_config, traj, r, name='driver', m=0.01):
-    """Eq. 9 (with 2 - r), every term against the configured tuning at the common position."""
-    def figures(c, x):
-        res = simulate(c, *traj, x)
-        fid = res.fidelity[name]
-        lengths = leg_lengths(c.platform, res.commanded_pose)
-        half = 0.5 * (c.platform.max_length_m - c.platform.min_length_m)
-        s = np.concatenate([lengths.min(0) - c.platform.min_length_m,
-                            c.platform.max_length_m - lengths.max(0)]) / half
-        usage = np.mean(np.abs(res.lengths_m - c.platform.neutral_lengths_m).sum(1))
-        return usage, fid.mse_specific_force, fid.correlation_specific_force, s
-
-    u0, f0, r0, _ = figures(config, config.platform_centre_m)
-    u, f, rr, s = figures(tuned_config, r)
-    return u / u0 + (2.0 - rr) / (2.0 - r0) + f / f0 + m * np.sum(1.0 / s - 1.0)
-
-
 def test_a_cotuned_candidate_is_the_chain_with_those_parameters(params, lane):
     fit = _fitness(params, lane, 'washout_position', 'tilt.scale', 'translation.cutoff_rad_s[1]')
     assert fit.labels == ['washout_position[0]', 'washout_position[1]', 'washout_position[2]',
@@ -69,7 +52,8 @@ def test_a_cotuned_candidate_is_the_chain_with_those_parameters(params, lane):
         washout, tilt_scale=np.array([0.3, 0.25]),
         translation_cutoff_rad_s=np.array([washout.translation_cutoff_rad_s[0], 2.5,
                                            washout.translation_cutoff_rad_s[2]])))
-    assert_allclose(fit(x[None])[0], _by_hand(config, tuned, lane, r), rtol=1e-10)
+    assert_allclose(fit(x[None])[0], by_hand(config, lane, r, 'driver', tuned_config=tuned),
+                    rtol=1e-10)
     # at the configured values and the common position: the position-only fitness there
     ref = fit.reference_point
     assert_allclose(ref[:3], config.platform_centre_m)
