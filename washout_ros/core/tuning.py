@@ -129,8 +129,7 @@ def variables(params, settings, position_box):
         m = _INDEXED.match(entry)
         name, only = (m['name'], int(m['index'])) if m else (entry, None)
         if name == 'washout_position':
-            value = np.array(params.get('washout_position', params.get(
-                'cabin.platform_centre_m', [0.0, 0.0, 0.0])), dtype=float).reshape(3)
+            value = cfg.washout_position(params, default=cfg.platform_centre(params))
             lo, hi = (np.asarray(b, dtype=float) for b in position_box)
             if settings.lower.get(name) is not None:
                 lo = _bound(settings, 'lower', name, None, 3)
