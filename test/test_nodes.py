@@ -762,5 +762,7 @@ def test_mpc_solves_past_their_budget_fall_back_and_show_on_diagnostics(ros):
                           DiagnosticStatus.WARN, 3.0)
     level, message, values = _diag_values(diags, 'washout')
     assert 'MPC solves fell back' in message
-    assert int(values['mpc_fallbacks_over_budget']) >= 40      # 50 solves, at 20 ms
+    # most of the 50 solves (one per 20 ms): a solve that OSQP finds converged at a
+    # termination check returns before it looks at the clock (seen: 38 to 49)
+    assert int(values['mpc_fallbacks_over_budget']) >= 25
     assert values['method'] == 'mpc'

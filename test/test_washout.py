@@ -180,6 +180,32 @@ def test_starting_in_a_sustained_manoeuvre_does_not_kick_the_platform():
     assert out.tilt[-1, 1] < -0.1
 
 
+def test_rotation_starts_settled_in_yaw_and_at_rest_in_roll_and_pitch():
+    # A bag that starts on a rough road (zero-mean roll and pitch rates, 0.1 rad/s in its
+    # first sample) in a curve (a yaw rate held since before the bag). Roll and pitch: the
+    # high-pass from rest, as lsim from zero state; yaw: settled on the first sample, so only
+    # the deviation from it is washed out (lsim of w - w0). Settled on the noisy first sample
+    # instead, the roll would carry a transient of 0.1 / (e omega_n) = 3.4 deg.
+    t = np.arange(0.0, 20.0, 0.01)
+    rng = np.random.default_rng(5)
+    w = np.column_stack([0.1 * np.cos(2 * np.pi * 3.0 * t), 0.05 * np.cos(2 * np.pi * 5.0 * t),
+                         np.full(t.size, 0.2) + 0.01 * rng.normal(size=t.size)])
+    f = np.tile([0.0, 0.0, G], (t.size, 1))
+    p = WashoutParameters(rotation_cutoff_rad_s=[0.62, 1.0, 0.8])
+    out = WashoutFilter(p).run(t, f, w)
+
+    def hp_angle(axis, u):
+        wn, z, k = (p.rotation_cutoff_rad_s[axis], p.rotation_damping_ratio[axis],
+                    p.rotation_scale[axis])
+        return scipy.signal.lsim(([k, 0.0], [1.0, 2 * z * wn, wn ** 2]), u, t)[1]
+
+    assert_allclose(out.pose[:, 3], hp_angle(0, w[:, 0]), atol=1e-5)
+    assert_allclose(out.pose[:, 4], hp_angle(1, w[:, 1]), atol=1e-5)
+    assert_allclose(out.pose[:, 5], hp_angle(2, w[:, 2] - w[0, 2]), atol=1e-5)
+    # the physics: the roll stays at the size of the vehicle's own (0.1 / (2 pi 3) rad)
+    assert np.abs(out.pose[:, 3]).max() < 1.5 * 0.1 / (2 * np.pi * 3.0)
+
+
 @pytest.mark.parametrize('bad, match', [
     ({'f_nan': True}, 'specific_force has NaN or Inf'),
     ({'w_inf': True}, 'angular_velocity has NaN or Inf'),

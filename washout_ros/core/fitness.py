@@ -121,6 +121,7 @@ from washout_ros.core.washout import (
     block_intervals,
     check_signals,
     rotate_zyx,
+    settled_rates,
     soft_limit,
     tilt_update,
     translation_system,
@@ -1040,7 +1041,8 @@ class WashoutFitness:
         # the attitude channel's, and the translational input (reid_nahon, rotated per
         # particle in the kernel) or the translational channel's displacement (paper). The
         # states start as WashoutFilter._initialise: at the steady state of the first sample,
-        # transferred with no angular acceleration; the tilt low-pass at rest.
+        # transferred with no angular acceleration; the tilt low-pass at rest, the roll and
+        # pitch high-passes too (washout.settled_rates).
         n = stamps.size
         g = p.gravity_m_s2
         m = transfer_matrices(w, ref.washout.angular_acceleration)
@@ -1060,7 +1062,7 @@ class WashoutFitness:
         for col in range(4):
             if col == 0:
                 u = np.column_stack([f[:, :2], w_soft])
-                u_init = np.concatenate([f[0, :2], w_soft[0]])
+                u_init = np.concatenate([f[0, :2], settled_rates(w_soft[0])])
             else:
                 u = np.column_stack([m[:, :2, col - 1], np.zeros((n, 3))])
                 u_init = np.concatenate([m_init[:2, col - 1], np.zeros(3)])

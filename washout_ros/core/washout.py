@@ -59,9 +59,16 @@ Angular rates
     The high-passed body rate is integrated as the Euler-angle rate (small-angle kinematics, as in
     the paper's Fig. 1); the error is second order in the platform angles (below 1 % at 8 deg).
 Initial state
-    The high-pass and derivative states start at the steady state of the first sample (a bag that
-    starts in a sustained manoeuvre does not kick the platform); the tilt starts at neutral and
-    ramps in at the rate limit.
+    The translational high-pass and the derivative start at the steady state of the first
+    sample (a bag that starts in a sustained manoeuvre does not kick the platform); the tilt
+    starts at neutral and ramps in at the rate limit. The rotational high-pass starts settled on
+    the first sample's yaw rate (a bag that starts in a curve) but at rest in roll and pitch
+    (:func:`settled_rates`): a vehicle cannot sustain a roll or pitch rate, so what the first
+    sample has of them is transient, road noise above all. Settled on it, the filter took the
+    first sample's noise for a rate held since for ever and its end for a step: on a rough
+    road that rolled the cabin by ``|w_0| / (e omega_n)`` (3.4 deg for 0.1 rad/s through the
+    0.62 rad/s roll high-pass) for several seconds, a false lateral cue of 0.6 m/s^2 that made
+    a 20 s motorway bag worse than standing still (README, "Initial state").
 Discretisation
     Exact first-order hold per sample interval (:mod:`washout_ros.core.lti`): accurate and stable
     at any rate (checked against ``scipy.signal.lsim`` at 100 Hz and 1 kHz in the tests), and
@@ -85,7 +92,7 @@ __all__ = ['WashoutParameters', 'WashoutFilter', 'WashoutOutput', 'washout_syste
            'check_signals', 'block_intervals', 'step_interval', 'tilt_update', 'rotate_zyx',
            'POSE_NAMES', 'STANDARD_GRAVITY', 'GRAVITY_MODES', 'PIVOT_MODES',
            'translation_system', 'attitude_system', 'soft_limit', 'centre_from_washout_point',
-           'N_OUT']
+           'N_OUT', 'settled_rates']
 
 STANDARD_GRAVITY = 9.80665
 POSE_NAMES = ('x', 'y', 'z', 'roll', 'pitch', 'yaw')
@@ -357,6 +364,15 @@ def tilt_update(lp_x, lp_y, gravity, tilt_max, tilt_rate_max, tilt_acc_max, h, t
         moved = min(max(tilt[i] + tilt_rate[i] * h, -limit), limit)
         tilt_rate[i] = (moved - tilt[i]) / h
         tilt[i] = moved
+
+
+def settled_rates(w0):
+    """The rotational input the rotation high-pass starts settled on, from the first sample's
+    ``[roll, pitch, yaw]`` rates: the yaw rate (a turn can be sustained), roll and pitch zero
+    (they cannot: module doc, *Initial state*). ``w0`` may carry leading axes."""
+    settled = np.array(w0, dtype=float)
+    settled[..., :2] = 0.0
+    return settled
 
 
 @numba.njit(cache=True, inline='always')
@@ -675,7 +691,7 @@ class WashoutFilter:
         transfer_point(f0, w0, np.zeros(3), self._r, fw)
         soft = [soft_limit(float(u), float(lim)) for u, lim in
                 zip(np.concatenate([fw - [0.0, 0.0, self.params.gravity_m_s2], w0]), self._soft)]
-        a_x[:] = self._att.steady_state(np.concatenate([fw[:2], soft[3:]]))
+        a_x[:] = self._att.steady_state(np.concatenate([fw[:2], settled_rates(soft[3:])]))
         a_x[:4] = 0.0   # the two tilt low-pass blocks come first
         t_x[:] = self._trans.steady_state(np.array(soft[:3]))
         tilt[:] = 0.0
