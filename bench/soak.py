@@ -16,6 +16,14 @@ the stamp interval, a stamp not after the previous one), any NaN/Inf on any outp
 ``inverse_kinematics`` reported, and the resident memory of each process at the start (after
 ``--warmup-s``) and at the end. The last line is one summary of ``name=value`` pairs.
 
+Latency is reported in two parts. *On schedule*: every sample but those that arrived within
+``BURST_WINDOW_S`` (250 ms) after a burst; its maximum is the figure held against the target
+(``TARGET_MS``, 10 ms). *Bursts*: up to 200 samples (200 ms of motion) arrive at once, and each
+node takes them one message at a time (washout_filter about 0.08 ms and inverse_kinematics
+0.05 ms of CPU a message on this machine, publishing included), so the last of them waits for
+the rest: what counts there is how soon the graph is back on schedule
+(``burst_recovery_max_ms``, from the burst to the last sample above the target).
+
 Usage: ``python bench/soak.py [--duration-s 600] [--rate-hz 1000]``; exit code 1 when a limit
 was violated, a NaN/Inf was published or a process died.
 """
@@ -40,6 +48,7 @@ from washout_ros import conversions as cv
 from washout_ros.core import config as cfg
 from washout_ros.nodes.common import (
     make_executor,
+    renice_process,
     ShutdownSignals,
     spin_until_shutdown,
     STREAM_QOS,
@@ -52,6 +61,10 @@ __all__ = ['main']
 G = 9.80665
 DEEP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                   reliability=ReliabilityPolicy.RELIABLE)
+#: The latency target of a sample on schedule, ms (bursts: their recovery time is reported).
+TARGET_MS = 10.0
+#: Samples that arrive this long after a burst count as the burst's, not as on schedule.
+BURST_WINDOW_S = 0.25
 EVENTS = ('nan', 'inf', 'huge', 'repeat', 'back', 'jump', 'jump_back', 'burst', 'drop',
           'vanish')
 
@@ -104,7 +117,9 @@ def fuzzer(rate_hz, event_period_s, seed):
                 state['next_event_ns'] = now + int(rng.exponential(event_period_s) * 1e9)
                 event = EVENTS[int(rng.integers(len(EVENTS)))]
                 # for the monitor's report of what came before the worst latencies
-                print(f'event {event} {time.monotonic():.6f}', file=sys.stderr, flush=True)
+                size = int(rng.integers(10, 200)) if event == 'burst' else 0
+                print(f'event {event} {time.monotonic():.6f} {size}', file=sys.stderr,
+                      flush=True)
                 if event == 'nan':
                     f[int(rng.integers(3))] = math.nan
                 elif event == 'inf':
@@ -121,7 +136,7 @@ def fuzzer(rate_hz, event_period_s, seed):
                     state['offset_ns'] += sign * int(rng.integers(60, 600)) * 10**9
                     stamp = t0 + k * period_ns + state['offset_ns']
                 elif event == 'burst':
-                    for _ in range(int(rng.integers(10, 200))):
+                    for _ in range(size):
                         send(stamp, f, w)
                         state['k'] += 1
                         stamp = t0 + state['k'] * period_ns + state['offset_ns']
@@ -279,47 +294,85 @@ class Monitor:
                     self.offset_ns = int(self.ik_values['stamp_offset_ns'])
 
 
-def worst_latencies(mon, fuzzer_log, n=8):
-    """The ``n`` largest latencies, each with the fuzz event just before it (if within 1 s):
-    what a stall follows tells what causes it."""
+def fuzz_events(fuzzer_log):
+    """The fuzzer's events as ``(monotonic time, name, size)``: ``size`` is a burst's count of
+    samples sent at once (0 for the other events)."""
     events = []
     try:
         with open(fuzzer_log, encoding='utf-8') as fh:
             for line in fh:
                 parts = line.split()
-                if len(parts) == 3 and parts[0] == 'event':
-                    events.append((float(parts[2]), parts[1]))
+                if len(parts) >= 3 and parts[0] == 'event':
+                    size = int(parts[3]) if len(parts) > 3 else 0
+                    events.append((float(parts[2]), parts[1], size))
     except OSError:
         pass
+    return events
+
+
+def after_bursts(times, events, window_s):
+    """Mask of the samples that arrived within ``window_s`` after a burst was sent: they wait
+    behind it (up to 200 samples arrive at once and are processed one by one), so their
+    latency is the burst's drain, not a stall."""
+    mask = np.zeros(times.size, dtype=bool)
+    for t, name, _ in events:
+        if name == 'burst':
+            mask |= (times >= t) & (times < t + window_s)
+    return mask
+
+
+def burst_recovery(times, lat_ms, events, window_s, target_ms):
+    """Per burst ``(size, worst latency ms, recovery ms)``: recovery is the time from the burst
+    to the arrival of the last sample within ``window_s`` whose latency was above
+    ``target_ms`` (0: none was)."""
+    out = []
+    for t, name, size in events:
+        if name != 'burst':
+            continue
+        sel = (times >= t) & (times < t + window_s)
+        if not np.any(sel):
+            continue
+        late = times[sel][lat_ms[sel] > target_ms]
+        out.append((size, float(np.max(lat_ms[sel])),
+                    1e3 * float(late.max() - t) if late.size else 0.0))
+    return out
+
+
+def worst_latencies(mon, events, exclude=None, n=8):
+    """The ``n`` largest latencies (of the samples not in ``exclude``), each with the fuzz event
+    just before it (if within 1 s): what a stall follows tells what causes it."""
     if not mon.latencies:
         return 'worst latencies: none'
     lat = np.array(mon.latencies) * 1e3
     pose = np.array(mon.pose_latencies) * 1e3
     times = np.array(mon.latency_times)
     t0 = times[0]
+    if exclude is not None:
+        lat = np.where(exclude, -np.inf, lat)
     out = []
     taken = []
     for i in np.argsort(lat)[::-1]:
-        if len(out) == n:
+        if len(out) == n or not np.isfinite(lat[i]):
             break
         if any(abs(times[i] - t) < 0.5 for t in taken):
             continue                 # the same stall: its queued samples follow it
         taken.append(times[i])
-        before = [(t, e) for t, e in events if t <= times[i]]
+        before = [(t, e) for t, e, _ in events if t <= times[i]]
         cause = ''
         if before and times[i] - before[-1][0] < 1.0:
             cause = f', {before[-1][1]} {1e3 * (times[i] - before[-1][0]):.0f} ms before'
         out.append(f'{lat[i]:.1f} ms at {times[i] - t0:.1f} s (to platform/pose '
                    f'{pose[i]:.1f} ms{cause})')
-    return 'worst latencies, one per stall: ' + '; '.join(out)
+    return '; '.join(out)
 
 
 def _renice(value):
-    """``os.nice(value)``; the value applied (0 when refused)."""
+    """``renice_process(value)`` (every thread, the middleware's too); the value applied (0
+    when refused)."""
     if not value:
         return 0
     try:
-        os.nice(value)
+        renice_process(value)
     except OSError:
         return 0
     return value
@@ -379,9 +432,10 @@ def run_soak(duration_s, rate_hz, warmup_s, event_period_s, seed, control_nice):
         rss1 = {n: _rss_mb(p) for n, p in pids.items()}
         alive = len(graph.alive()) + (fuzz.poll() is None)
         fuzz.terminate()
-        try:
-            fuzz.wait(5.0)
-        except subprocess.TimeoutExpired:
+        # spinning meanwhile: the answers to the last samples are counted when they come, not
+        # after a wait in which this monitor read nothing
+        spin(5.0, lambda: fuzz.poll() is not None)
+        if fuzz.poll() is None:
             fuzz.kill()
             fuzz.wait()
         spin(0.5)
@@ -397,16 +451,29 @@ def run_soak(duration_s, rate_hz, warmup_s, event_period_s, seed, control_nice):
     # latency over the run: from the start, after the warm-up, to the end, before the fuzzer
     # is stopped (what is in flight then is the shutdown)
     mon.window(t_start, t_end)
-    lat = np.array(mon.latencies) * 1e3 if mon.latencies else np.array([math.nan])
+    lat_all = np.array(mon.latencies) * 1e3 if mon.latencies else np.array([math.nan])
+    times = np.array(mon.latency_times) if mon.latencies else np.array([math.nan])
+    events = fuzz_events(os.path.join(logs, 'fuzzer.log'))
+    burst = after_bursts(times, events, BURST_WINDOW_S)
+    lat = lat_all[~burst] if np.any(~burst) else np.array([math.nan])
+    recovery = burst_recovery(times, lat_all, events, BURST_WINDOW_S, TARGET_MS)
     faults = {k[len('faults_'):]: v for k, v in mon.ik_values.items() if k.startswith('faults_')}
     print(f'logs: {logs}; exit codes {codes}')
     print(f'messages in: {mon.counts["imu_in"]} vehicle/imu; out: {mon.counts["poses_out"]} '
           f'platform/pose, {mon.counts["joint_states_out"]} platform/joint_states, '
           f'{mon.counts["sensations_out"]} sensation/driver/simulator')
-    print(f'latency imu -> joint state of the same stamp: max {np.max(lat):.2f} ms, p99 '
-          f'{np.percentile(lat, 99):.2f} ms, median {np.median(lat):.2f} ms '
-          f'({len(mon.latencies)} pairs)')
-    print(worst_latencies(mon, os.path.join(logs, 'fuzzer.log')))
+    print(f'latency imu -> joint state of the same stamp, samples on schedule: max '
+          f'{np.max(lat):.2f} ms, p99 {np.percentile(lat, 99):.2f} ms, median '
+          f'{np.median(lat):.2f} ms ({lat.size} pairs; left out: {int(burst.sum())} that '
+          f'arrived within {1e3 * BURST_WINDOW_S:.0f} ms after one of {len(recovery)} bursts)')
+    print('worst on schedule, one per stall: ' + worst_latencies(mon, events, burst))
+    if recovery:
+        sizes, worst, rec = (np.array(c) for c in zip(*recovery))
+        i = int(np.argmax(rec))
+        print(f'bursts (10-200 samples sent at once): worst latency {worst.max():.1f} ms; back '
+              f'under {TARGET_MS:g} ms within {rec.max():.0f} ms of the burst at most (that '
+              f'burst: {sizes[i]} samples), median {np.median(rec):.0f} ms; '
+              f'{np.median(rec / np.maximum(sizes, 1)):.2f} ms per sample of the burst')
     print(f'limit violations: {mon.violations} {mon.violation_kinds}; NaN/Inf published: '
           f'{mon.nonfinite}; inverse_kinematics faults: {faults}')
     for n in pids:
@@ -419,6 +486,9 @@ def run_soak(duration_s, rate_hz, warmup_s, event_period_s, seed, control_nice):
         'joint_states_out': mon.counts['joint_states_out'],
         'sensations_out': mon.counts['sensations_out'],
         'max_latency_ms': f'{np.max(lat):.2f}', 'p99_latency_ms': f'{np.percentile(lat, 99):.2f}',
+        'bursts': len(recovery),
+        'burst_max_latency_ms': f'{max((c[1] for c in recovery), default=math.nan):.1f}',
+        'burst_recovery_max_ms': f'{max((c[2] for c in recovery), default=math.nan):.0f}',
         'violations': mon.violations, 'nonfinite': mon.nonfinite,
         'faults': sum(int(v) for v in faults.values()), 'alive': f'{alive}/4',
         **{f'rss_mb_{n}': f'{rss0[n]:.1f}->{rss1[n]:.1f}' for n in pids},

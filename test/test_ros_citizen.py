@@ -12,7 +12,9 @@ import os
 import signal
 import stat
 import subprocess
+import sys
 import time
+import types
 
 import numpy as np
 from numpy.testing import assert_allclose
@@ -30,7 +32,7 @@ from washout_ros import conversions as cv
 from washout_ros.core import config as cfg
 from washout_ros.core.errors import ConfigError
 from washout_ros.core.platform import LEG_NAMES
-from washout_ros.nodes import common
+from washout_ros.nodes import common, launcher
 from washout_ros.nodes.inverse_kinematics import InverseKinematicsNode
 from washout_ros.nodes.processes import executable_command, unique_domain_id
 from washout_ros.nodes.sensation_evaluator import SensationEvaluatorNode
@@ -381,3 +383,52 @@ def test_float64_array_writer_matches_rclpy():
                               Float64MultiArray)
     assert list(msg.data) == [1.0, 2.0, 3.0, 4.0, 5.0, 6.5] and list(msg.layout.dim) == []
     assert msg.layout.data_offset == 0
+
+
+@pytest.mark.parametrize('entry', ['vehicle_model', 'washout_filter', 'inverse_kinematics',
+                                   'sensation_evaluator', 'washout_graph'])
+def test_live_executables_run_their_maths_on_one_thread(entry, monkeypatch):
+    # each live entry point sets one BLAS/OpenMP thread before it imports its node (and with
+    # it numpy), keeping what the user set; a stand-in node reports what it was started with
+    module = 'washout_ros.nodes.graph' if entry == 'washout_graph' else \
+        f'washout_ros.nodes.{entry}'
+    node = types.ModuleType(module)
+    node.main = lambda: {v: os.environ.get(v) for v in launcher.MATHS_THREADS}
+    monkeypatch.setitem(sys.modules, module, node)
+    monkeypatch.setattr(launcher, '_catch', lambda: None)
+    saved = {v: os.environ.get(v) for v in launcher.MATHS_THREADS}
+    try:
+        for v in launcher.MATHS_THREADS:
+            os.environ.pop(v, None)
+        os.environ['OMP_NUM_THREADS'] = '3'
+        assert getattr(launcher, entry)() == {'OPENBLAS_NUM_THREADS': '1',
+                                              'OMP_NUM_THREADS': '3', 'MKL_NUM_THREADS': '1'}
+    finally:
+        for v, value in saved.items():
+            if value is None:
+                os.environ.pop(v, None)
+            else:
+                os.environ[v] = value
+
+
+def test_cpu_nice_applies_to_every_thread_of_the_process():
+    # os.nice changes only the calling thread; the middleware's threads exist before the node
+    # applies cpu_nice. Raising niceness cannot be undone without root: in a child process.
+    code = """
+import os, threading
+from washout_ros.nodes.common import renice_process
+ready, done = threading.Event(), threading.Event()
+tid = []
+def worker():
+    tid.append(threading.get_native_id()); ready.set(); done.wait()
+t = threading.Thread(target=worker); t.start(); ready.wait()
+before = os.getpriority(os.PRIO_PROCESS, tid[0])
+renice_process(3)
+print(os.getpriority(os.PRIO_PROCESS, threading.get_native_id()) - before,
+      os.getpriority(os.PRIO_PROCESS, tid[0]) - before)
+done.set(); t.join()
+"""
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ['3', '3']

@@ -314,13 +314,36 @@ def nice_spec(default):
                 read_only=True)
 
 
+def renice_process(value):
+    """Add ``value`` to the niceness of every thread of this process.
+
+    Linux keeps a niceness per thread and ``os.nice`` changes only the caller's: the threads
+    the middleware started with the node (Fast DDS' receive and event threads, through which
+    every message reaches the executor) kept the ordinary priority and waited for a core like
+    anything else on the machine. Threads started later inherit from their creator. Where
+    ``/proc/self/task`` does not exist, ``os.nice``. Raises OSError when refused.
+    """
+    try:
+        tids = [int(t) for t in os.listdir('/proc/self/task')]
+    except OSError:
+        os.nice(value)
+        return
+    for tid in tids:
+        try:
+            current = os.getpriority(os.PRIO_PROCESS, tid)
+        except ProcessLookupError:
+            continue          # a thread that has ended meanwhile
+        os.setpriority(os.PRIO_PROCESS, tid, max(-20, min(19, current + value)))
+
+
 def apply_nice(node):
-    """``os.nice(cpu_nice)`` for a node that runs alone in its process (its ``main``)."""
+    """:func:`renice_process` by ``cpu_nice`` for a node that runs alone in its process (its
+    ``main``)."""
     value = node.get_parameter('cpu_nice').value
     if not value:
         return 0
     try:
-        os.nice(value)
+        renice_process(value)
     except OSError as exc:
         node.get_logger().warning(f'cpu_nice {value} refused ({exc.strerror}); running at the '
                                   'ordinary priority')

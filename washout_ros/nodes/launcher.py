@@ -8,12 +8,21 @@ kills a graph that is still coming up) ended in a ``KeyboardInterrupt`` tracebac
 middle of an import. These entry points import nothing but :mod:`signal` first and record a
 SIGINT or SIGTERM that arrives during the imports; ``ShutdownSignals`` takes the request over,
 and the node exits 0 without starting.
+
+The live executables (the four nodes and ``washout_graph``) also run their linear algebra on one
+thread (:func:`single_threaded_maths`) before numpy is imported: the control path's matrices
+are 2x2 to 14x14, where BLAS threads only cost. With OpenBLAS' default of a thread per core, a
+new sample interval's ``expm`` in ``washout_filter`` took a median 1.8 ms and up to 48 ms on a
+loaded 2-core machine (the threads wait for cores the other nodes hold), against 0.17 ms
+median on one thread: the largest stall of ``bench/soak.py``. A value the user has set is kept.
 """
 
+import os
 import signal
 
 __all__ = ['vehicle_model', 'washout_filter', 'inverse_kinematics', 'sensation_evaluator',
-           'washout_graph', 'washout_recorder', 'optimizer', 'early_request']
+           'washout_graph', 'washout_recorder', 'optimizer', 'early_request',
+           'single_threaded_maths', 'MATHS_THREADS']
 
 _requested = []
 
@@ -27,37 +36,54 @@ def _catch():
         signal.signal(signum, _record)
 
 
+#: Thread counts of the BLAS and OpenMP runtimes numpy and scipy may load (module doc).
+MATHS_THREADS = ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS')
+
+
+def single_threaded_maths(environ=os.environ):
+    """One thread for each runtime in :data:`MATHS_THREADS` that ``environ`` does not set;
+    returns ``environ``. Takes effect in a process that has not imported numpy yet."""
+    for name in MATHS_THREADS:
+        environ.setdefault(name, '1')
+    return environ
+
+
+def _live():
+    _catch()
+    single_threaded_maths()
+
+
 def early_request():
     """The first signal that arrived before the node's own handler was installed, or None."""
     return _requested[0] if _requested else None
 
 
 def vehicle_model():
-    _catch()
+    _live()
     from washout_ros.nodes.vehicle_model import main
     return main()
 
 
 def washout_filter():
-    _catch()
+    _live()
     from washout_ros.nodes.washout_filter import main
     return main()
 
 
 def inverse_kinematics():
-    _catch()
+    _live()
     from washout_ros.nodes.inverse_kinematics import main
     return main()
 
 
 def sensation_evaluator():
-    _catch()
+    _live()
     from washout_ros.nodes.sensation_evaluator import main
     return main()
 
 
 def washout_graph():
-    _catch()
+    _live()
     from washout_ros.nodes.graph import main
     return main()
 

@@ -14,6 +14,8 @@ import subprocess
 import sys
 import time
 
+from washout_ros.nodes.launcher import single_threaded_maths
+
 __all__ = ['GraphProcesses', 'EXECUTABLES', 'DOWNSTREAM', 'executable_command',
            'unique_domain_id', 'DownstreamWatch']
 
@@ -155,7 +157,9 @@ class GraphProcesses:
         return cmd
 
     def start(self):
-        env = dict(os.environ, ROS_DOMAIN_ID=str(self.domain_id), PYTHONUNBUFFERED='1')
+        # as the console scripts do it (launcher), also for the ``-m`` fallback
+        env = single_threaded_maths(dict(os.environ, ROS_DOMAIN_ID=str(self.domain_id),
+                                         PYTHONUNBUFFERED='1'))
         for name in self.executables:
             if self.log_dir:
                 log = open(os.path.join(self.log_dir, f'{name}.log'), 'w')
