@@ -342,7 +342,7 @@ def worst_latencies(mon, events, exclude=None, n=8):
     """The ``n`` largest latencies (of the samples not in ``exclude``), each with the fuzz event
     just before it (if within 1 s): what a stall follows tells what causes it."""
     if not mon.latencies:
-        return 'worst latencies: none'
+        return 'none'
     lat = np.array(mon.latencies) * 1e3
     pose = np.array(mon.pose_latencies) * 1e3
     times = np.array(mon.latency_times)

@@ -68,7 +68,8 @@ Initial state
     first sample's noise for a rate held since for ever and its end for a step: on a rough
     road that rolled the cabin by ``|w_0| / (e omega_n)`` (3.4 deg for 0.1 rad/s through the
     0.62 rad/s roll high-pass) for several seconds, a false lateral cue of 0.6 m/s^2 that made
-    a 20 s motorway bag worse than standing still (README, "Initial state").
+    a 20 s motorway bag worse than standing still (README, "Decisions where the paper is
+    loose", start-up).
 Discretisation
     Exact first-order hold per sample interval (:mod:`washout_ros.core.lti`): accurate and stable
     at any rate (checked against ``scipy.signal.lsim`` at 100 Hz and 1 kHz in the tests), and
