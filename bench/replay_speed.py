@@ -4,8 +4,10 @@ Writes a bag of the ``slalom_rough`` manoeuvre (the ``fig6`` test signal where t
 it) at 1 kHz for 60 s into a temporary folder, warms the numba kernels up on a short bag, then
 times, best of ``--repeat`` runs: the bulk read of ``vehicle/imu`` (``read_imu``), the whole
 chain (``simulate``) and the metrics; and, separately, writing ``timeseries.csv`` and
-``metrics.json``. Prints each phase and the ratio of bag time to wall time, and ends with one
-summary line of ``name=value`` pairs. The requirement is ``ratio >= 100``.
+``metrics.json``. Then the read alone, of that bag and of the same messages in rosbag2's sqlite3
+storage (Humble's and Iron's default; copied with ``rosbags``, which the development set-up
+installs). Prints each phase and the ratio of bag time to wall time, and ends with one summary
+line of ``name=value`` pairs. The requirement is ``ratio >= 100``.
 
     python bench/replay_speed.py [--repeat 3] [--duration-s 60] [--rate-hz 1000]
 """
@@ -15,9 +17,34 @@ import os
 import tempfile
 import time
 
+from washout_ros.bag import read_imu
 from washout_ros.core.scenarios import scenario_names
 from washout_ros.make_bags import write_scenario_bag
 from washout_ros.replay import load_merged_config, metrics, replay, write_outputs
+
+
+def copy_to_sqlite3(src, dst):
+    """The messages of the bag ``src`` into a rosbag2 sqlite3 bag ``dst``, with rosbags."""
+    from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+    from rosbags.typesys import get_typestore, Stores
+
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    with Reader(src) as reader, Writer(dst, version=9,
+                                       storage_plugin=StoragePlugin.SQLITE3) as writer:
+        out = {c.id: writer.add_connection(c.topic, c.msgtype, typestore=typestore)
+               for c in reader.connections}
+        for c, t, raw in reader.messages():
+            writer.write(out[c.id], t, raw)
+
+
+def best_read(path, repeat):
+    """Best of ``repeat`` ``read_imu`` calls, s."""
+    best = float('inf')
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        read_imu(path)
+        best = min(best, time.perf_counter() - t0)
+    return best
 
 
 def main():
@@ -48,6 +75,10 @@ def main():
             best_replay = min(best_replay, t1 - t0)
             best_out = min(best_out, t2 - t1)
         samples = len(result.stamp_ns)
+        sqlite = os.path.join(tmp, 'bag_sqlite3')
+        copy_to_sqlite3(bag, sqlite)
+        read_mcap = best_read(bag, args.repeat)
+        read_sqlite = best_read(sqlite, args.repeat)
     bag_s = args.duration_s
     ratio = bag_s / best_replay
     ratio_all = bag_s / (best_replay + best_out)
@@ -55,8 +86,11 @@ def main():
           f'({best_replay / samples * 1e6:.2f} us a sample): {ratio:.0f}x real time')
     print(f'+ timeseries.csv and metrics.json: {best_out:.3f} s: {ratio_all:.0f}x real time '
           'in all')
+    print(f'read_imu alone: MCAP {read_mcap:.3f} s ({bag_s / read_mcap:.0f}x real time), '
+          f'sqlite3 {read_sqlite:.3f} s ({bag_s / read_sqlite:.0f}x real time)')
     print(f'replay_speed: samples={samples} bag_s={bag_s:g} replay_s={best_replay:.3f} '
           f'ratio={ratio:.0f} outputs_s={best_out:.3f} ratio_with_outputs={ratio_all:.0f} '
+          f'read_mcap_ratio={bag_s / read_mcap:.0f} read_sqlite3_ratio={bag_s / read_sqlite:.0f} '
           f'required=100 ok={ratio >= 100}')
 
 

@@ -302,8 +302,9 @@ def rosbags_imu(typestore, rng, t_ns, frame_id):
         linear_acceleration_covariance=rng.normal(size=9))
 
 
-def write_rosbags_bag(path, messages, typestore, compressed=False, little_endian=True):
-    writer = RosbagsWriter(path, version=9, storage_plugin=StoragePlugin.MCAP)
+def write_rosbags_bag(path, messages, typestore, compressed=False, little_endian=True,
+                      storage=StoragePlugin.MCAP):
+    writer = RosbagsWriter(path, version=9, storage_plugin=storage)
     if compressed:
         writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
     with writer:
@@ -315,8 +316,10 @@ def write_rosbags_bag(path, messages, typestore, compressed=False, little_endian
             writer.write(connections[topic], t, data)
 
 
-@pytest.mark.parametrize('compressed', [False, True])
-def test_rosbags_written_bag_read_by_ours(tmp_path, compressed):
+@pytest.mark.parametrize('compressed, storage', [
+    (False, StoragePlugin.MCAP), (True, StoragePlugin.MCAP), (False, StoragePlugin.SQLITE3)])
+def test_rosbags_written_bag_read_by_ours(tmp_path, compressed, storage):
+    # MCAP and rosbag2's sqlite3 storage (Humble's and Iron's default) alike
     typestore = get_typestore(Stores.ROS2_JAZZY)
     rng = np.random.default_rng(3)
     types = typestore.types
@@ -330,7 +333,7 @@ def test_rosbags_written_bag_read_by_ours(tmp_path, compressed):
             angular=types['geometry_msgs/msg/Vector3'](0.0, 0.0, -float(i)))
         messages.append(('/vehicle/cmd_vel', 'geometry_msgs/msg/Twist', twist, t + 5))
     path = tmp_path / 'from_rosbags'
-    write_rosbags_bag(path, messages, typestore, compressed=compressed)
+    write_rosbags_bag(path, messages, typestore, compressed=compressed, storage=storage)
     got = list(bag.read_messages(path))
     assert [(t, n) for t, _, n in got] == [(m[0], m[3]) for m in messages]
     for (_, ours, _), (_, _, theirs, _) in zip(got, messages):
@@ -611,7 +614,7 @@ def test_error_missing_path(tmp_path):
 
 def test_error_folder_without_mcap(tmp_path):
     (tmp_path / 'readme.txt').write_text('x')
-    with pytest.raises(BagError, match='folder holds no .mcap file'):
+    with pytest.raises(BagError, match='folder holds no .mcap or .db3 file'):
         bag.read_imu(tmp_path)
 
 
@@ -687,8 +690,17 @@ def test_error_sqlite_and_bad_metadata(tmp_path):
     (sqlite / 'metadata.yaml').write_text(yaml.safe_dump(
         {'rosbag2_bagfile_information': {'storage_identifier': 'sqlite3',
                                          'relative_file_paths': ['sqlite_0.db3']}}))
-    with pytest.raises(BagError, match="storage 'sqlite3' is not supported"):
+    with pytest.raises(BagError, match='sqlite_0.db3: listed in metadata.yaml but missing'):
         bag.bag_info(sqlite)
+    (sqlite / 'sqlite_0.db3').write_bytes(b'SQLite format 3\x00' + b'\x00' * 200)
+    with pytest.raises(BagError, match='not a readable rosbag2 sqlite3 file'):
+        bag.bag_info(sqlite)
+    other = tmp_path / 'other'
+    other.mkdir()
+    (other / 'metadata.yaml').write_text(yaml.safe_dump(
+        {'rosbag2_bagfile_information': {'storage_identifier': 'ros1'}}))
+    with pytest.raises(BagError, match="storage 'ros1' is not supported"):
+        bag.bag_info(other)
     broken = tmp_path / 'broken'
     broken.mkdir()
     (broken / 'metadata.yaml').write_text('{{ not yaml')

@@ -223,3 +223,36 @@ def test_missing_bag_is_one_line(tmp_path):
     assert proc.stderr.count('\n') == 1 and 'Traceback' not in proc.stderr
     assert 'none' in proc.stderr
     assert not (tmp_path / 'x.yaml').exists()
+
+
+def test_a_sqlite3_bag_replays_and_tunes_like_its_mcap(bags, tmp_path):
+    # Humble's and Iron's default storage: the same messages, written by rosbags into a
+    # sqlite3 bag, give the same replay and the same optimum as the MCAP bag
+    from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+    from rosbags.typesys import get_typestore, Stores
+
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    sqlite = tmp_path / 'lane_change_sqlite3'
+    with Reader(bags[1]) as reader, Writer(sqlite, version=9,
+                                           storage_plugin=StoragePlugin.SQLITE3) as writer:
+        out = {c.id: writer.add_connection(c.topic, c.msgtype, typestore=typestore)
+               for c in reader.connections}
+        for c, t, raw in reader.messages():
+            writer.write(out[c.id], t, raw)
+    assert list(sqlite.glob('*.db3')) and not list(sqlite.glob('*.mcap'))
+    metrics = []
+    for name, path in (('mcap', bags[1]), ('sqlite3', str(sqlite))):
+        assert replay_main([path, '--out', str(tmp_path / name)]) == 0
+        metrics.append(json.loads((tmp_path / name / 'metrics.json').read_text()))
+    for m in metrics:
+        m.pop('bag')                   # the path read: all else the same
+    assert metrics[0] == metrics[1] and metrics[0]['samples'] > 500
+    optima = []
+    for name, path in (('mcap', bags[1]), ('sqlite3', str(sqlite))):
+        proc = _optimizer(unique_domain_id(86), 'push:=false',
+                          f'output:={tmp_path / (name + ".yaml")}',
+                          f'history:={tmp_path / (name + ".json")}',
+                          plain=['--bag', path, '--max-iter', '2', '--swarm-size', '5'])
+        assert proc.returncode == 0, proc.stderr
+        optima.append(yaml.safe_load((tmp_path / (name + '.yaml')).read_text()))
+    assert optima[0] == optima[1]

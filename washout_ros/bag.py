@@ -3,8 +3,10 @@
 A bag is what ``ros2 bag record --storage mcap`` (Jazzy) writes: a folder holding
 ``metadata.yaml`` (rosbag2 metadata version 9) and one ``<folder name>_0.mcap`` with MCAP profile
 ``ros2``, schema encoding ``ros2msg`` and message encoding ``cdr``. Such a bag opens in
-``ros2 bag``, in ``rosbags`` and in Foxglove. The readers also take a bare ``.mcap`` file and bags
-written by ``rosbags`` (``rosbags.rosbag2.Writer`` with MCAP storage).
+``ros2 bag``, in ``rosbags`` and in Foxglove. The readers also take a bare ``.mcap`` file, bags
+written by ``rosbags`` (``rosbags.rosbag2.Writer`` with MCAP storage), and bags in rosbag2's
+sqlite3 storage (the default of Humble and Iron, ``.db3``; :class:`_Sqlite3`, through Python's
+own ``sqlite3``), folder or bare file; they are read as they are, nothing converted.
 
 Decisions, each following what rosbag2 itself does (ros2/rosbag2, branch ``jazzy``):
 
@@ -845,23 +847,21 @@ def _describe_topics(infos):
 
 
 def _mcap_files(path):
-    """The ``.mcap`` files of a bag folder or bare file, checked to exist and be non-empty."""
+    """The storage files (``.mcap`` or ``.db3``) of a bag folder or bare file, checked to exist
+    and be non-empty."""
     path = Path(path)
     if not os.path.lexists(path):
         raise BagError(f'{path}: no such file or folder; pass a rosbag2 bag folder or a .mcap '
-                       'file')
+                       'or .db3 file')
     if path.is_file() and path.name == 'metadata.yaml':
         path = path.parent
     if path.is_file():
-        if path.suffix == '.db3':
-            raise BagError(f'{path}: sqlite3 storage is not supported; convert the bag to MCAP '
-                           '(ros2 bag convert) or record with --storage mcap')
         files = [path]
     elif path.is_dir():
         files = _files_of_folder(path)
     else:
         raise BagError(f'{path}: not a file or folder; pass a rosbag2 bag folder or a .mcap '
-                       'file')
+                       'or .db3 file')
     for file in files:
         if not file.is_file():
             raise BagError(f'{file}: listed in metadata.yaml but missing; copy the whole bag '
@@ -885,7 +885,7 @@ def _files_of_folder(folder):
             raise BagError(
                 f'{meta_path}: not a rosbag2 metadata file; fix it or delete it (the .mcap '
                 'files are then read directly)') from None
-        if storage != 'mcap':
+        if storage not in ('mcap', 'sqlite3'):
             raise BagError(
                 f'{folder}: storage {storage!r} is not supported; convert the bag to MCAP '
                 '(ros2 bag convert) or record with --storage mcap')
@@ -895,15 +895,16 @@ def _files_of_folder(folder):
                 'ros2 bag convert')
         if relative:
             return [folder / name for name in relative]
-    files = sorted(folder.glob('*.mcap'), key=_split_index)
+    files = sorted(folder.glob('*.mcap'), key=_split_index) or sorted(
+        folder.glob('*.db3'), key=_split_index)
     if not files:
-        raise BagError(f'{folder}: folder holds no .mcap file; pass a rosbag2 bag folder '
-                       'recorded with --storage mcap, or the .mcap file itself')
+        raise BagError(f'{folder}: folder holds no .mcap or .db3 file; pass a rosbag2 bag '
+                       'folder, or the .mcap or .db3 file itself')
     return files
 
 
 def _split_index(path):
-    match = re.search(r'_(\d+)\.mcap$', path.name)
+    match = re.search(r'_(\d+)\.(?:mcap|db3)$', path.name)
     return (int(match.group(1)) if match else -1, path.name)
 
 
@@ -1181,13 +1182,109 @@ class _Mcap:
         return schema.name if schema is not None else ''
 
 
+_SQLITE_MAGIC = b'SQLite format 3\x00'
+
+
+def _is_sqlite3(file):
+    """Whether ``file`` is an SQLite database (by its header, whatever its name)."""
+    try:
+        with open(file, 'rb') as fh:
+            return fh.read(len(_SQLITE_MAGIC)) == _SQLITE_MAGIC
+    except OSError:
+        return False
+
+
+class _Named(NamedTuple):
+    name: str
+
+
+class _Channel(NamedTuple):
+    topic: str
+    schema_id: int
+    message_encoding: str
+
+
+class _Sqlite3:
+    """One rosbag2 sqlite3 storage file (``.db3``), with :class:`_Mcap`'s reading interface.
+
+    rosbag2's schema (``rosbag2_storage_sqlite3``): ``topics(id, name, type,
+    serialization_format, offered_qos_profiles, ...)`` and ``messages(id, topic_id, timestamp,
+    data)``, ``data`` the message's CDR payload. The database is opened read-only; its
+    messages come as one "chunk" per read, in ``timestamp`` order (ties by row id, the order
+    they were written), so the bulk Imu decode and the per-message path of the MCAP files
+    apply unchanged.
+    """
+
+    def __init__(self, path):
+        import sqlite3
+
+        self.path = path
+        self._error = sqlite3.Error
+        self.db = None
+        try:
+            self.db = sqlite3.connect(f'{Path(path).resolve().as_uri()}?mode=ro', uri=True)
+            rows = self.db.execute(
+                'SELECT id, name, type, serialization_format FROM topics').fetchall()
+        except sqlite3.Error as error:
+            if self.db is not None:
+                self.db.close()
+            raise BagError(f'{path}: not a readable rosbag2 sqlite3 file ({error}); pass a '
+                           'bag recorded by ros2 bag, or convert it to MCAP') from None
+        self.schemas = {cid: _Named(type_name) for cid, _, type_name, _ in rows}
+        self.channels = {cid: _Channel(name, cid, encoding)
+                         for cid, name, _, encoding in rows}
+
+    def close(self):
+        self.db.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def _query(self, sql, args=()):
+        try:
+            return self.db.execute(sql, args).fetchall()
+        except self._error as error:
+            raise BagError(f'{self.path}: corrupted sqlite3 bag ({error}); record or copy it '
+                           'again') from None
+
+    def chunks(self, channel_ids):
+        """One (start time, records, log times, channel ids, data starts, data lengths) of the
+        messages of ``channel_ids`` (see :meth:`_Mcap.chunks`); none when there are none."""
+        ids = sorted(int(c) for c in channel_ids)
+        if not ids:
+            return
+        rows = self._query(
+            f'SELECT timestamp, topic_id, data FROM messages WHERE topic_id IN '
+            f'({", ".join("?" * len(ids))}) ORDER BY timestamp, id', ids)
+        if not rows:
+            return
+        times, cids, data = zip(*rows)
+        lengths = np.fromiter(map(len, data), np.int64, len(data))
+        starts = np.concatenate(([0], np.cumsum(lengths)[:-1])).astype(np.int64)
+        log_times = np.array(times, np.int64)
+        yield (int(log_times[0]), b''.join(data), log_times, np.array(cids, np.int64), starts,
+               lengths)
+
+    def topic_infos(self):
+        counts = dict(self._query('SELECT topic_id, COUNT(*) FROM messages GROUP BY topic_id'))
+        return {cid: TopicInfo(ch.topic, self.schemas[cid].name, int(counts.get(cid, 0)),
+                               ch.message_encoding) for cid, ch in self.channels.items()}
+
+    def time_range(self):
+        (first, last), = self._query('SELECT MIN(timestamp), MAX(timestamp) FROM messages')
+        return None if first is None else (int(first), int(last))
+
+
 def _open_all(path):
     """(resolved path, list of open _Mcap) of a bag; closes what it opened on error."""
     path, files = _mcap_files(path)
     opened = []
     try:
         for file in files:
-            opened.append(_Mcap(file))
+            opened.append(_Sqlite3(file) if _is_sqlite3(file) else _Mcap(file))
     except BaseException:
         for mc in opened:
             mc.close()
@@ -1231,7 +1328,7 @@ def bag_info(path):
     Parameters
     ----------
     path : str or os.PathLike
-        A rosbag2 bag folder, its ``metadata.yaml``, or a ``.mcap`` file.
+        A rosbag2 bag folder, its ``metadata.yaml``, or a ``.mcap`` or ``.db3`` file.
 
     Returns
     -------
@@ -1275,7 +1372,7 @@ def read_messages(path, topics=None):
     Parameters
     ----------
     path : str or os.PathLike
-        A rosbag2 bag folder, its ``metadata.yaml``, or a ``.mcap`` file.
+        A rosbag2 bag folder, its ``metadata.yaml``, or a ``.mcap`` or ``.db3`` file.
     topics : iterable of str, optional
         Topic names (with or without the leading ``/``); None reads every topic.
 
@@ -1365,7 +1462,7 @@ def read_imu(path, topic='vehicle/imu'):
     Parameters
     ----------
     path : str or os.PathLike
-        A rosbag2 bag folder, its ``metadata.yaml``, or a ``.mcap`` file.
+        A rosbag2 bag folder, its ``metadata.yaml``, or a ``.mcap`` or ``.db3`` file.
     topic : str
         Topic name, with or without the leading ``/``.
 
