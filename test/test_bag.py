@@ -695,6 +695,14 @@ def test_error_sqlite_and_bad_metadata(tmp_path):
     (sqlite / 'sqlite_0.db3').write_bytes(b'SQLite format 3\x00' + b'\x00' * 200)
     with pytest.raises(BagError, match='not a readable rosbag2 sqlite3 file'):
         bag.bag_info(sqlite)
+    compressed = tmp_path / 'compressed'
+    compressed.mkdir()
+    (compressed / 'metadata.yaml').write_text(yaml.safe_dump(
+        {'rosbag2_bagfile_information': {'storage_identifier': 'sqlite3',
+                                         'compression_mode': 'MESSAGE',
+                                         'relative_file_paths': ['c_0.db3']}}))
+    with pytest.raises(BagError, match='sqlite3 bag with compressed messages'):
+        bag.read_imu(compressed)
     other = tmp_path / 'other'
     other.mkdir()
     (other / 'metadata.yaml').write_text(yaml.safe_dump(

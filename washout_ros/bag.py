@@ -893,6 +893,10 @@ def _files_of_folder(folder):
             raise BagError(
                 f'{folder}: file-compressed bag; convert it to an uncompressed MCAP bag with '
                 'ros2 bag convert')
+        if compression_mode == 'message':
+            raise BagError(
+                f'{folder}: {storage} bag with compressed messages; convert it to an '
+                'uncompressed MCAP bag with ros2 bag convert')
         if relative:
             return [folder / name for name in relative]
     files = sorted(folder.glob('*.mcap'), key=_split_index) or sorted(
