@@ -42,6 +42,7 @@ from pathlib import Path
 import re
 import secrets
 import shutil
+import sqlite3
 import struct
 import sys
 from typing import NamedTuple
@@ -1220,10 +1221,7 @@ class _Sqlite3:
     """
 
     def __init__(self, path):
-        import sqlite3
-
         self.path = path
-        self._error = sqlite3.Error
         self.db = None
         try:
             self.db = sqlite3.connect(f'{Path(path).resolve().as_uri()}?mode=ro', uri=True)
@@ -1241,16 +1239,10 @@ class _Sqlite3:
     def close(self):
         self.db.close()
 
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
-
     def _query(self, sql, args=()):
         try:
             return self.db.execute(sql, args).fetchall()
-        except self._error as error:
+        except sqlite3.Error as error:
             raise BagError(f'{self.path}: corrupted sqlite3 bag ({error}); record or copy it '
                            'again') from None
 
