@@ -64,14 +64,15 @@
       fine_steps: 5
       weight:                              # on the perceived error, and the pull home
         specific_force: [1.0, 1.0, 1.0]    # per m/s^2
-        angular_velocity: [10.0, 10.0, 10.0]   # per rad/s
+        angular_velocity: [9.9, 9.9, 9.9]      # per rad/s
         position: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]   # per m, rad
         velocity: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]   # per m/s, rad/s
         acceleration: [0.05, 0.05, 0.05, 0.05, 0.05, 0.05]
         jerk: [0.01, 0.01, 0.01, 0.01, 0.01, 0.01]
-      terminal_weight: 1.0                 # cost-to-go of where the horizon ends
-      split_hz: 1.0                        # above: the classical filter's motion (road noise)
-      prediction_cutoff_hz: 0.3            # held: the motion below 0.3 Hz ...
+      terminal_weight: 1.94                # cost-to-go of where the horizon ends
+      # above: the classical filter's motion (road noise); per axis x, y, z, roll, pitch, yaw
+      split_hz: [2.46, 2.46, 0.062, 0.0373, 0.0373, 0.0848]
+      prediction_cutoff_hz: 0.323          # held: the motion below 0.323 Hz ...
       prediction_decay_s: 0.5              # ... fading over 0.5 s
       budget_s: 0.005                      # a live solve past 5 ms falls back (diagnostics)
       length_margin_m: 0.005

@@ -200,10 +200,18 @@ def test_the_optimal_bound_is_below_the_mpc_and_inside_the_limits():
     for occupant in bound.fidelity:
         assert bound.fidelity[occupant].mse_specific_force < \
             preview.fidelity[occupant].mse_specific_force
-    # its own rotation keeps to the threshold; the classical filter's part above the split
-    # (the vehicle's rotation, high-passed) may add a little
-    excess = tilt_rate_excess(bound.washout.pose_rate, args[2])
+    # its own rotation (the platform's less the classical filter's part above the split, the
+    # vehicle's rotation high-passed) keeps within the threshold of the vehicle's rotation
+    # it renders (below the split)
+    from washout_ros.core.mpc import _inputs, _split_block, split_system
+    probe = WashoutFilter(config.washout, config.washout_position_m,
+                          config.platform_centre_m).run(*args)
+    ref, motion = _inputs(probe, args[2], config.washout.gravity_m_s2)
+    split = _split_block(split_system(config.mpc.split_hz), args[0], ref, motion)
+    own = bound.washout.pose_rate - split[:, 12:18]
+    excess = tilt_rate_excess(own, split[:, 3:6])
     assert excess.max() <= 1.05 * config.washout.tilt_max_rate_rad_s.max()
+    assert tilt_rate_excess(bound.washout.pose_rate, args[2]).max() > excess.max()
     with pytest.raises(ConfigError, match='offline'):
         make_cueing(config, method='optimal').step(0, (0.0, 0.0, G), (0.0, 0.0, 0.0))
 
@@ -253,6 +261,20 @@ def test_the_split_hands_the_motion_above_it_to_the_classical_filter():
             system.D
         assert abs(h[0, 0] + h[6, 6] - 1.0) < 1e-12
     assert isinstance(system, ContinuousSystem)
+    # per axis [x, y, z, roll, pitch, yaw]: each axis's reference (low-pass) and its pose and
+    # rate (high-pass) share that axis's corner, and still sum to one
+    per_axis = split_system([1.0, 1.0, 0.05, 1.0, 1.0, 0.2])
+    s0 = 2j * np.pi * 1.0
+    h = per_axis.C @ np.linalg.solve(s0 * np.eye(per_axis.n_states) - per_axis.A,
+                                     per_axis.B) + per_axis.D
+    for axis, corner in ((0, 1.0), (2, 0.05), (3, 1.0), (5, 0.2)):
+        high = (1.0 / corner) ** 2 / ((1.0 / corner) ** 2 - 1.0 - 1.4142j / corner)
+        for out in (6 + axis, 12 + axis):        # the pose and its rate
+            assert abs(h[out, out] - high) < 1e-3, (axis, out)
+        assert abs(h[axis, axis] + high - 1.0) < 1e-3
+    assert np.count_nonzero(np.abs(h) > 1e-12) == 18          # no axis leaks into another
+    with pytest.raises(ConfigError, match='every axis'):
+        MpcParameters(split_hz=[1.0, 1.0, 0.0, 1.0, 1.0, 1.0])
     # road noise alone (4 Hz heave): with the split the platform's 4 Hz heave is nearer the
     # classical filter's, which renders it without a control period's hold, than the MPC's
     # alone (the low-pass still lets 37 % of it through to the MPC)

@@ -61,16 +61,27 @@ cutoff's time constant. ``'preview'`` (replay): the bag's own future, averaged o
 
 Frequency split
 ---------------
-``split_hz`` (default 1 Hz; 0: off): the MPC renders the vehicle's motion low-passed at the
-split, and the classical filter running beside renders what lies above it: its commanded pose
-and rate, without its tilt coordination, through the complementary high-pass
-(:func:`split_system`), added to the MPC's. Road noise (1-8 Hz) cannot be predicted, and an
-MPC that holds its input for a control period renders it late: on motorway_rough that made
-the cue worse than a platform standing still, where the classical filter, which follows every
-sample, renders it well. The split is the structure of frequency-splitting MPC cueing
-(arXiv 2309.01689). The high-passed part is millimetres and is not under the MPC's
-constraints; ``rate_margin`` keeps actuator speed in reserve for it, and the limiter after
-the method catches the rest (its share is reported).
+``split_hz`` (per axis, [x, y, z, roll, pitch, yaw]; 0 on every axis: off): on each axis the
+MPC renders the vehicle's motion low-passed at the split, and the classical filter running
+beside renders what lies above it: its commanded pose and rate, without its tilt
+coordination, through the complementary high-pass (:func:`split_system`), added to the
+MPC's. Road noise (1-8 Hz) cannot be predicted, and an MPC that holds its input for a control
+period renders it late: on motorway_rough that made the cue worse than a platform standing
+still, where the classical filter, which follows every sample, renders it well. The split is
+the structure of frequency-splitting MPC cueing (arXiv 2309.01689). The defaults
+(``bench/tune_mpc.py``) leave the MPC surge and sway below about 2.5 Hz, where prediction and
+the workspace matter and tilt coordination lives, and give heave and the vehicle's own
+rotation to the classical filter almost whole (splits of 0.04-0.08 Hz): the MPC cannot
+sustain them either, and rendered late they were most of its error on the rough roads
+(README, *Model predictive cueing*). The MPC still tilts the cabin for surge and sway. The
+part beside it is inside its constraints where it can be: the actuator lengths are
+linearised about the whole pose commanded, the classical part's pose included (live, its
+present value held over the horizon; the bound, :class:`OptimalCueing`, knows it all). Its
+rates are not under the tilt-rate bounds, which keep the MPC's own rotation below the
+threshold: the classical part's rotation is the vehicle's, high-passed (held over the
+horizon, the road noise in it shook the bounds: rough slalom 0.66 -> 0.80 of the default's
+MSE, tilt 5.6 -> 9.3 deg/s). ``rate_margin`` keeps actuator speed in reserve for its rates,
+and the limiter after the method catches the rest (its share is reported).
 
 Time
 ----
@@ -136,7 +147,9 @@ class MpcParameters:
     Defaults: tuned by hand and grid search for the default platform on the tuning set (fig6
     and ``scenarios.REALISTIC``, one-occupant cabin, constant prediction) to the lowest worst
     ratio of the driver's perceived specific-force MSE to the shipped classical default's,
-    with no fallbacks and the limits cutting nothing; README, "Model predictive cueing".
+    with no fallbacks and the limits cutting nothing; then the split per axis, the
+    angular-velocity weight, the prediction cutoff and the terminal weight by
+    ``bench/tune_mpc.py`` (both cabins); README, "Model predictive cueing".
 
     Attributes
     ----------
@@ -152,8 +165,9 @@ class MpcParameters:
     weight_jerk : (6,) on the change of the input, per m/s^3 and rad/s^3
     prediction_cutoff_hz : the constant prediction holds the motion below this frequency
     prediction_decay_s : time constant of the held motion's decay, s (0: held)
-    split_hz : frequency split: above it the classical filter running beside renders the
-        motion, below it the MPC (0: the MPC renders everything); module doc, *Frequency split*
+    split_hz : (6,) frequency split per axis [x, y, z, roll, pitch, yaw], Hz: above it the
+        classical filter running beside renders the motion, below it the MPC; 0 on every axis:
+        the MPC renders everything; module doc, *Frequency split*
     terminal_weight : scale of the terminal cost on the platform's state at the end of the
         horizon: the cost-to-go (LQR, Riccati) of bringing the platform home under the home
         pull and input weights, so that a plan pays for the excursion it leaves (0: none)
@@ -169,22 +183,23 @@ class MpcParameters:
     horizon_steps: int = 20
     fine_steps: int = 5
     weight_specific_force: np.ndarray = _vec(1.0, 1.0, 1.0)
-    weight_angular_velocity: np.ndarray = _vec(10.0, 10.0, 10.0)
+    weight_angular_velocity: np.ndarray = _vec(9.9, 9.9, 9.9)
     weight_position: np.ndarray = _vec(1.0, 1.0, 1.0, 1.0, 1.0, 1.0)
     weight_velocity: np.ndarray = _vec(1.0, 1.0, 1.0, 1.0, 1.0, 1.0)
     weight_acceleration: np.ndarray = _vec(0.05, 0.05, 0.05, 0.05, 0.05, 0.05)
     weight_jerk: np.ndarray = _vec(0.01, 0.01, 0.01, 0.01, 0.01, 0.01)
-    prediction_cutoff_hz: float = 0.3
+    prediction_cutoff_hz: float = 0.323
     prediction_decay_s: float = 0.5
-    terminal_weight: float = 1.0
-    split_hz: float = 1.0
+    terminal_weight: float = 1.94
+    split_hz: np.ndarray = _vec(2.46, 2.46, 0.062, 0.0373, 0.0373, 0.0848)
     budget_s: float = 0.005
     length_margin_m: float = 0.005
     rate_margin: float = 0.3
     max_iter: int = 1000
 
     _SIZES = {'weight_specific_force': 3, 'weight_angular_velocity': 3, 'weight_position': 6,
-              'weight_velocity': 6, 'weight_acceleration': 6, 'weight_jerk': 6}
+              'weight_velocity': 6, 'weight_acceleration': 6, 'weight_jerk': 6,
+              'split_hz': 6}
 
     def __post_init__(self):
         for f in fields(self):
@@ -212,7 +227,6 @@ class MpcParameters:
                 raise ConfigError(f'{f.name} must be a whole number, got {value!r}')
             if not math.isfinite(number) or number < 0 or (
                     number == 0 and f.name not in ('prediction_decay_s', 'terminal_weight',
-                                                    'split_hz',
                                                     'budget_s',
                                                     'length_margin_m', 'rate_margin',
                                                     'fine_steps')):
@@ -225,8 +239,16 @@ class MpcParameters:
                 self.fine_steps < self.horizon_steps:
             raise ConfigError(f'horizon_s ({self.horizon_s}) must be longer than fine_steps x '
                               f'control_period_s ({self.fine_steps * self.control_period_s:g})')
+        if np.any(self.split_hz > 0) and not np.all(self.split_hz > 0):
+            raise ConfigError(f'split_hz must be positive on every axis (a split) or 0 on every '
+                              f'axis (the MPC renders everything), got {self.split_hz.tolist()}')
         if self.rate_margin >= 1.0:
             raise ConfigError(f'rate_margin must be below 1, got {self.rate_margin}')
+
+    @property
+    def split(self):
+        """Whether the motion is split between the MPC and the classical filter."""
+        return bool(np.all(self.split_hz > 0))
 
     def replace(self, **changes):
         """A copy with some fields changed (validated)."""
@@ -331,18 +353,25 @@ def split_system(split_hz, damping=0.7071):
     """The frequency split (module doc): inputs the reference (6) and the classical filter's
     pose and pose rate without its tilt (12); outputs the reference through the low-pass
     ``(2 zeta w s + w^2) / (s^2 + 2 zeta w s + w^2)`` (6), and the pose and rate through its
-    complement, the high-pass ``s^2 / (s^2 + 2 zeta w s + w^2)`` (12). The two sum to one, so
-    what the MPC leaves the classical filter renders. The high-pass falls steeply (a 0.25 Hz
-    lane change reaches the classical part at 6 % with a 1 Hz split), the low-pass slowly
-    (road noise at 4 Hz reaches the MPC at 37 %). The other complementary pair, a Butterworth
-    low-pass for the MPC and its complement for the classical filter, measured worse on the
-    tuning set (README, *Model predictive cueing*): its complement passes 70 % of a 0.5 Hz
-    slalom to the classical part, which then cues it on top of the MPC."""
-    wn = 2.0 * math.pi * split_hz
-    den = [1.0, 2.0 * damping * wn, wn * wn]
-    low = ContinuousSystem.from_tf([2.0 * damping * wn, wn * wn], den)
-    high = ContinuousSystem.from_tf([1.0, 0.0, 0.0], den)
-    return ContinuousSystem.block_diag([low] * 6 + [high] * 12)
+    complement, the high-pass ``s^2 / (s^2 + 2 zeta w s + w^2)`` (12), ``w`` the split of the
+    axis (``split_hz``, one frequency for every axis or six, [x, y, z, roll, pitch, yaw]: the
+    specific force along x and the angular velocity about it split as the pose along and about
+    x). The two sum to one, so what the MPC leaves the classical filter renders. The high-pass
+    falls steeply (a 0.25 Hz lane change reaches the classical part at 6 % with a 1 Hz split),
+    the low-pass slowly (road noise at 4 Hz reaches the MPC at 37 %). The other complementary
+    pair, a Butterworth low-pass for the MPC and its complement for the classical filter,
+    measured worse on the tuning set (README, *Model predictive cueing*): its complement passes
+    70 % of a 0.5 Hz slalom to the classical part, which then cues it on top of the MPC."""
+    wn = 2.0 * math.pi * np.broadcast_to(np.asarray(split_hz, dtype=float), (6,))
+
+    def pair(w):
+        den = [1.0, 2.0 * damping * w, w * w]
+        return (ContinuousSystem.from_tf([2.0 * damping * w, w * w], den),
+                ContinuousSystem.from_tf([1.0, 0.0, 0.0], den))
+
+    pairs = [pair(w) for w in wn]
+    return ContinuousSystem.block_diag([low for low, _ in pairs]
+                                       + [high for _, high in pairs] * 2)
 
 
 def _lag_form(a, b, c):
@@ -533,11 +562,14 @@ class _CueingQP:
                           **({'time_limit': time_limit} if time_limit else {}))
         self.jac_values = None
 
-    def fill(self, x0, ref, lin_w, offset, to_centre, u_prev, turn_rates):
+    def fill(self, x0, ref, lin_w, offset, to_centre, u_prev, turn_rates, added=None):
         """Bounds and Jacobian for the start state ``x0``, the reference ``ref`` (N, 6), the
         washout-point pose(s) ``lin_w`` ((6,) or (N, 6)) to linearise about, the offset of W
-        from the centre, the input before the first step (for the jerk term) and the
-        vehicle's roll and pitch rates the platform may follow, (2,) or (N, 2)."""
+        from the centre, the input before the first step (for the jerk term), the
+        vehicle's roll and pitch rates the platform may follow, (2,) or (N, 2), and the pose
+        and pose rate ``added`` to the platform centre's beside the MPC ((12,) or (N, 12): the
+        classical filter's part above the split), which the actuator lengths must make room
+        for and which counts in the tilt rate."""
         p, nx, g = self.mpc, self.model.nx, self.geometry
         n = self.n_steps
         lo, up = self.lower, self.upper
@@ -549,9 +581,14 @@ class _CueingQP:
             lo[k * nx:(k + 1) * nx] = rhs
             up[k * nx:(k + 1) * nx] = rhs
         lin = np.atleast_2d(lin_w)
+        if added is None:
+            added = np.zeros(12)
+        if np.ndim(added) == 2 and lin.shape[0] == 1:
+            lin = np.repeat(lin, n, axis=0)
         q_c = lin.copy()
         for i in range(q_c.shape[0]):
             q_c[i, 0:3] -= np.array(rotate_zyx(*lin[i, 3:6], offset)) - offset
+        q_c += np.atleast_2d(added)[:, 0:6]   # linearised about the whole pose commanded
         jac = length_jacobian(g, q_c).reshape(-1, 6, 6) @ to_centre
         lengths = leg_lengths(g, q_c).reshape(-1, 6)
         base = np.einsum('kij,kj->ki', jac, lin) - lengths
@@ -567,8 +604,9 @@ class _CueingQP:
         up[r0 + n_l:r0 + 2 * n_l] = rate
         r1 = r0 + 2 * n_l
         w = np.broadcast_to(turn_rates, (n, 2))
-        lo[r1:] = (np.minimum(0.0, w) - self.tilt_rate_rp).reshape(-1)
-        up[r1:] = (np.maximum(0.0, w) + self.tilt_rate_rp).reshape(-1)
+        beside = np.broadcast_to(np.atleast_2d(added)[:, 9:11], (n, 2))
+        lo[r1:] = (np.minimum(0.0, w) - self.tilt_rate_rp - beside).reshape(-1)
+        up[r1:] = (np.maximum(0.0, w) + self.tilt_rate_rp - beside).reshape(-1)
         self.jac_values = np.concatenate([jac.reshape(-1), jac.reshape(-1)])
         self.q[self.ui0:self.ui0 + 6] = -self.jerk0 * u_prev
 
@@ -625,7 +663,7 @@ class MpcCueing:
         self._edges = np.concatenate([[0.0], np.cumsum(self._h)])
         self._setup()
         self._vestibular_steps = {}    # per sample interval, ns -> ZOH matrices
-        self._split_system = split_system(mpc.split_hz) if mpc.split_hz > 0 else None
+        self._split_system = split_system(mpc.split_hz) if mpc.split else None
         self.solves = 0
         self.fallbacks = {}
         self.solve_times_s = None   # a list to record each solve's wall time (benchmarks)
@@ -666,6 +704,7 @@ class MpcCueing:
         self._last_error = np.zeros(6)
         self._plan = None
         self._plan_start_ns = None
+        self._added = None
         self._split = StateSpaceFilter(self._split_system) if self._split_system else None
 
     def set_params(self, params):
@@ -686,7 +725,8 @@ class MpcCueing:
         """Solve for the present state; True with the new plan in ``_plan``, False (counted in
         :attr:`fallbacks`) when the solve failed or overran its budget."""
         started = time.perf_counter()
-        self._qp.fill(x0, ref, x0[0:6], self._offset, self._to_centre, self._u, ref[:, 3:5])
+        self._qp.fill(x0, ref, x0[0:6], self._offset, self._to_centre, self._u, ref[:, 3:5],
+                      self._added)
         status, result = self._qp.solve()
         elapsed = time.perf_counter() - started
         self.solves += 1
@@ -712,6 +752,8 @@ class MpcCueing:
         row = np.zeros(12)
         row[0:6] = q
         centre_from_washout_point(row, self._offset)
+        if self._added is not None:
+            row[0:6] += self._added[0:6]
         lengths = leg_lengths(self.geometry, row[0:6])
         return bool(np.all(lengths >= self.geometry.min_length_m) and
                     np.all(lengths <= self.geometry.max_length_m))
@@ -780,6 +822,10 @@ class MpcCueing:
                     np.concatenate([r_raw, np.zeros(12)])))
             split = self._split.step(round(dt_s * 1e9), np.concatenate([r_raw, motion]))
             r_now = split[0:6]
+            # the classical part's pose, held over the horizon: the actuator lengths make
+            # room for it. Not its rates in the tilt-rate bounds (module doc, *Frequency
+            # split*; low-passed at the prediction cutoff they still cost: rough slalom 0.74)
+            self._added = np.concatenate([split[6:12], np.zeros(6)])
         else:
             r_now = r_raw
         if not first:
@@ -931,7 +977,7 @@ class OptimalCueing:
         probe = self._probe.run(stamps, f, w)
         ref_samples, motion = _inputs(probe, w, self.params.gravity_m_s2)
         high = None
-        if self.mpc.split_hz > 0:
+        if self.mpc.split:
             # the MPC's structure: the classical filter's motion above the split, the
             # optimisation below it (MpcCueing, *Frequency split*)
             split = _split_block(split_system(self.mpc.split_hz), stamps, ref_samples, motion)
@@ -948,8 +994,15 @@ class OptimalCueing:
                        self.geometry, (th[1], th[0]), eps=self.EPS)
         x0 = np.zeros(self._model.nx)
         lin = np.zeros(6)
+        # the classical part's pose at the end of every step, inside the actuator limits;
+        # its rates not in the tilt-rate bounds, as live (MpcCueing._sample): the bound has
+        # the live MPC's constraints (with them, it was worse than the live MPC on
+        # motorway_rough, SPAAG: 0.47 of standing still against 0.23)
+        added = None if high is None else np.concatenate(
+            [np.stack([np.interp(edges[1:], ts, high[:, i]) for i in range(6)], axis=1),
+             np.zeros((n, 6))], axis=1)
         for _ in range(1 + self.relinearisations):
-            qp.fill(x0, ref, lin, d, to_centre, np.zeros(6), ref[:, 3:5])
+            qp.fill(x0, ref, lin, d, to_centre, np.zeros(6), ref[:, 3:5], added)
             status, result = qp.solve()
             self.iterations.append(int(result.info.iter))
             if status is not None:

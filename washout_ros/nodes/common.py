@@ -492,8 +492,9 @@ _MPC_DOC = {
                                '(0: held)', 0.0, 100.0),
     'mpc.terminal_weight': ('scale of the terminal cost: the cost-to-go of bringing the '
                             'platform home from where the horizon ends (0: none)', 0.0, 1e3),
-    'mpc.split_hz': ('frequency split: the classical filter renders the motion above it, the '
-                     'MPC below, Hz (0: the MPC renders everything)', 0.0, 100.0),
+    'mpc.split_hz': ('frequency split per axis [x, y, z, roll, pitch, yaw]: the classical '
+                     'filter renders the motion above it, the MPC below, Hz (0 on every axis: '
+                     'the MPC renders everything)', 0.0, 100.0),
     'mpc.budget_s': ('time budget of one solve; a solve past it falls back (counted on '
                      'diagnostics), s (0: none)', 0.0, 1.0),
     'mpc.length_margin_m': ('actuator length margin the MPC keeps inside the stroke, m', 0.0,

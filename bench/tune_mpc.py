@@ -1,0 +1,144 @@
+"""Tune the model predictive cueing's defaults on the tuning set (how ``mpc.*`` was chosen).
+
+Random search (a fixed seed; log-uniform draws) over the MPC parameters that decided its
+figures in ``bench/cueing_quality.py``: the frequency split per group of axes (``split_hz``:
+x and y; z; roll and pitch; yaw), the weight on the perceived angular-velocity error, the
+prediction cutoff and the terminal weight. Every candidate runs the whole chain
+(:func:`~washout_ros.core.chain.simulate`, ``method='mpc'``, the live prediction) on the tuning
+set (``fig6`` and ``scenarios.REALISTIC`` at 100 Hz) in the one-occupant and the SPAAG cabin;
+the held-out manoeuvres (``scenarios.HELD_OUT``) are never seen.
+
+Objective, lower is better, relative to the shipped classical default in the same cabin: the
+worst over the cases of the driver's specific-force MSE ratio to the default's, plus
+``0.2 max(0, w - 1)`` with ``w`` the worst angular-velocity MSE ratio to the default's (the
+issue asks for no worse), plus ``20 max(0, limited - 0.01)`` (the limiter after the MPC may
+cut at most 1 % of samples). Prints the best candidates and, for the best, the held-out
+ratios (to look at, not to choose by). Run: ``python bench/tune_mpc.py [--candidates 48]
+[--workers 2] [--around]`` (about a minute per 6 candidates on 2 cores); ``--around``
+searches within a factor of 1.5 of the shipped values (the second, local stage).
+"""
+
+import argparse
+import dataclasses
+import multiprocessing
+import os
+import sys
+
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+from washout_ros.core.chain import load_config, simulate  # noqa: E402
+from washout_ros.core.scenarios import HELD_OUT, make_scenario, REALISTIC  # noqa: E402
+
+TUNING = ('fig6',) + REALISTIC
+CABINS = ('config/washout.yaml', 'config/spaag.yaml')
+#: name -> (low, high), drawn log-uniform
+BOX = {'split_xy_hz': (0.5, 3.0), 'split_z_hz': (0.02, 3.0), 'split_rp_hz': (0.02, 3.0),
+       'split_yaw_hz': (0.02, 3.0), 'weight_w': (1.0, 50.0), 'cutoff_hz': (0.15, 0.6),
+       'terminal': (0.3, 3.0)}
+
+
+def mpc_of(base, x):
+    return base.replace(
+        split_hz=[x['split_xy_hz']] * 2 + [x['split_z_hz']] + [x['split_rp_hz']] * 2
+        + [x['split_yaw_hz']],
+        weight_angular_velocity=[x['weight_w']] * 3, prediction_cutoff_hz=x['cutoff_hz'],
+        terminal_weight=x['terminal'])
+
+
+def _cases(names):
+    return [(s, c) for s in names for c in CABINS]
+
+
+_DEFAULTS = {}
+
+
+def _default(scen, cabin):
+    key = (scen, cabin)
+    if key not in _DEFAULTS:
+        s = make_scenario(scen, 100.0)
+        r = simulate(load_config(os.path.join(ROOT, cabin)), s.t, s.specific_force,
+                     s.angular_velocity).fidelity['driver']
+        _DEFAULTS[key] = (r.mse_specific_force, r.mse_angular_velocity)
+    return _DEFAULTS[key]
+
+
+def evaluate(job):
+    """Ratios to the default per case: (f, w, limited) for every (scenario, cabin)."""
+    x, names = job
+    out = []
+    for scen, cabin in _cases(names):
+        s = make_scenario(scen, 100.0)
+        config = load_config(os.path.join(ROOT, cabin))
+        config = dataclasses.replace(config, mpc=mpc_of(config.mpc, x))
+        res = simulate(config, s.t, s.specific_force, s.angular_velocity, method='mpc')
+        fid = res.fidelity['driver']
+        f0, w0 = _default(scen, cabin)
+        out.append((fid.mse_specific_force / f0, fid.mse_angular_velocity / w0,
+                    res.limited_share))
+    return out
+
+
+def objective(ratios):
+    r = np.array(ratios)
+    return float(r[:, 0].max() + 0.2 * max(0.0, r[:, 1].max() - 1.0)
+                 + 20.0 * max(0.0, r[:, 2].max() - 0.01))
+
+
+def draw(rng, n, around=None):
+    """``n`` candidates log-uniform over :data:`BOX`, or within a factor of 1.5 of the
+    candidate ``around`` (a local search about the shipped values)."""
+    def box(k):
+        lo, hi = BOX[k]
+        return (lo, hi) if around is None else (around[k] / 1.5, around[k] * 1.5)
+    return [{k: float(np.exp(rng.uniform(*np.log(box(k))))) for k in BOX} for _ in range(n)]
+
+
+def current():
+    m = load_config(os.path.join(ROOT, CABINS[0])).mpc
+    return {'split_xy_hz': m.split_hz[0], 'split_z_hz': m.split_hz[2],
+            'split_rp_hz': m.split_hz[3], 'split_yaw_hz': m.split_hz[5],
+            'weight_w': m.weight_angular_velocity[0], 'cutoff_hz': m.prediction_cutoff_hz,
+            'terminal': m.terminal_weight}
+
+
+def show(x):
+    return ' '.join(f'{k}={v:.3g}' for k, v in x.items())
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap.add_argument('--candidates', type=int, default=48)
+    ap.add_argument('--workers', type=int, default=2)
+    ap.add_argument('--seed', type=int, default=0)
+    ap.add_argument('--around', action='store_true',
+                    help='draw within a factor of 1.5 of the shipped values (a local search)')
+    args = ap.parse_args(argv)
+    xs = [current()] + draw(np.random.default_rng(args.seed), args.candidates,
+                            current() if args.around else None)
+    with multiprocessing.Pool(args.workers) as pool:
+        ratios = pool.map(evaluate, [(x, TUNING) for x in xs], chunksize=1)
+        scored = sorted(zip([objective(r) for r in ratios], range(len(xs))))
+        print('cases: ' + ', '.join(f'{s}/{os.path.basename(c)[:5]}'
+                                    for s, c in _cases(TUNING)))
+        for score, i in scored[:8]:
+            r = np.array(ratios[i])
+            tag = ' (the shipped defaults)' if i == 0 else ''
+            print(f'objective={score:.3f} worst_f={r[:, 0].max():.3f} worst_w={r[:, 1].max():.2f}'
+                  f' limited={r[:, 2].max():.4f} {show(xs[i])}{tag}')
+            print('  f ratios ' + ' '.join(f'{v:.2f}' for v in r[:, 0]))
+        best = xs[scored[0][1]]
+        held = np.array(pool.map(evaluate, [(best, HELD_OUT)])[0])
+    print('held out (' + ', '.join(f'{s}/{os.path.basename(c)[:5]}'
+                                   for s, c in _cases(HELD_OUT)) + ')')
+    print('  f ratios ' + ' '.join(f'{v:.2f}' for v in held[:, 0])
+          + '  w ratios ' + ' '.join(f'{v:.2f}' for v in held[:, 1]))
+    print(f'best_objective={scored[0][0]:.3f} shipped_objective={objective(ratios[0]):.3f} '
+          f'heldout_worst_f={held[:, 0].max():.3f} {show(best)}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
