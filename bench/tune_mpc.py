@@ -1,9 +1,12 @@
 """Tune the model predictive cueing's defaults on the tuning set (how ``mpc.*`` was chosen).
 
-Random search (a fixed seed; log-uniform draws) over the MPC parameters that decided its
-figures in ``bench/cueing_quality.py``: the frequency split per group of axes (``split_hz``:
-x and y; z; roll and pitch; yaw), the weight on the perceived angular-velocity error, the
-prediction cutoff and the terminal weight. Every candidate runs the whole chain
+Random search (a fixed seed; log-uniform draws) over a group of the MPC parameters that
+decided its figures in ``bench/cueing_quality.py``: ``--group split`` (the default) the
+frequency split per group of axes (``split_hz``: x and y; z; roll and pitch; yaw), the weight
+on the perceived angular-velocity error, the prediction cutoff and the terminal weight;
+``--group weights`` the weights on the specific-force error, the home pull and the input in
+surge and sway, the horizon and the decay of the held prediction. Every candidate runs the whole
+chain
 (:func:`~washout_ros.core.chain.simulate`, ``method='mpc'``, the live prediction) on the tuning
 set (``fig6`` and ``scenarios.REALISTIC`` at 100 Hz) in the one-occupant and the SPAAG cabin;
 the held-out manoeuvres (``scenarios.HELD_OUT``) are never seen.
@@ -14,7 +17,8 @@ worst over the cases of the driver's specific-force MSE ratio to the default's, 
 issue asks for no worse), plus ``20 max(0, limited - 0.01)`` (the limiter after the MPC may
 cut at most 1 % of samples). Prints the best candidates and, for the best, the held-out
 ratios (to look at, not to choose by). Run: ``python bench/tune_mpc.py [--candidates 48]
-[--workers 2] [--around]`` (about a minute per 6 candidates on 2 cores); ``--around``
+[--workers 2] [--group split|weights] [--around]`` (about a minute per 6 candidates on 2
+cores); ``--around``
 searches within a factor of 1.5 of the shipped values (the second, local stage).
 """
 
@@ -34,18 +38,46 @@ from washout_ros.core.scenarios import HELD_OUT, make_scenario, REALISTIC  # noq
 
 TUNING = ('fig6',) + REALISTIC
 CABINS = ('config/washout.yaml', 'config/spaag.yaml')
-#: name -> (low, high), drawn log-uniform
-BOX = {'split_xy_hz': (0.5, 3.0), 'split_z_hz': (0.02, 3.0), 'split_rp_hz': (0.02, 3.0),
-       'split_yaw_hz': (0.02, 3.0), 'weight_w': (1.0, 50.0), 'cutoff_hz': (0.15, 0.6),
-       'terminal': (0.3, 3.0)}
+#: the groups of parameters searched, name -> (low, high), drawn log-uniform; the first stage
+#: searched ``split``, the second ``weights`` about its result
+GROUPS = {
+    'split': {'split_xy_hz': (0.5, 3.0), 'split_z_hz': (0.02, 3.0), 'split_rp_hz': (0.02, 3.0),
+              'split_yaw_hz': (0.02, 3.0), 'weight_w': (1.0, 50.0), 'cutoff_hz': (0.15, 0.6),
+              'terminal': (0.3, 3.0)},
+    'weights': {'weight_f_xy': (0.3, 3.0), 'weight_pos_xy': (0.1, 10.0),
+                'weight_vel_xy': (0.1, 10.0), 'weight_acc_xy': (0.005, 0.5),
+                'horizon_s': (0.6, 3.0), 'decay_s': (0.1, 3.0)},
+}
 
 
-def mpc_of(base, x):
-    return base.replace(
-        split_hz=[x['split_xy_hz']] * 2 + [x['split_z_hz']] + [x['split_rp_hz']] * 2
-        + [x['split_yaw_hz']],
-        weight_angular_velocity=[x['weight_w']] * 3, prediction_cutoff_hz=x['cutoff_hz'],
-        terminal_weight=x['terminal'])
+def _with(arr, idx, value):
+    out = np.array(arr, dtype=float)
+    out[list(idx)] = value
+    return out
+
+
+def mpc_of(m, x):
+    """The MPC parameters ``m`` with the candidate ``x``'s values (any group's names)."""
+    setters = {
+        'split_xy_hz': lambda v: {'split_hz': _with(m.split_hz, (0, 1), v)},
+        'split_z_hz': lambda v: {'split_hz': _with(m.split_hz, (2,), v)},
+        'split_rp_hz': lambda v: {'split_hz': _with(m.split_hz, (3, 4), v)},
+        'split_yaw_hz': lambda v: {'split_hz': _with(m.split_hz, (5,), v)},
+        'weight_w': lambda v: {'weight_angular_velocity': [v] * 3},
+        'cutoff_hz': lambda v: {'prediction_cutoff_hz': v},
+        'terminal': lambda v: {'terminal_weight': v},
+        'weight_f_xy': lambda v: {'weight_specific_force': _with(m.weight_specific_force,
+                                                                 (0, 1), v)},
+        'weight_pos_xy': lambda v: {'weight_position': _with(m.weight_position, (0, 1), v)},
+        'weight_vel_xy': lambda v: {'weight_velocity': _with(m.weight_velocity, (0, 1), v)},
+        'weight_acc_xy': lambda v: {'weight_acceleration': _with(m.weight_acceleration,
+                                                                 (0, 1), v)},
+        'horizon_s': lambda v: {'horizon_s': v},
+        'decay_s': lambda v: {'prediction_decay_s': v},
+    }
+    for name, value in x.items():
+        m = m.replace(**setters[name](value))
+    return m
 
 
 def _cases(names):
@@ -87,21 +119,25 @@ def objective(ratios):
                  + 20.0 * max(0.0, r[:, 2].max() - 0.01))
 
 
-def draw(rng, n, around=None):
-    """``n`` candidates log-uniform over :data:`BOX`, or within a factor of 1.5 of the
-    candidate ``around`` (a local search about the shipped values)."""
-    def box(k):
-        lo, hi = BOX[k]
-        return (lo, hi) if around is None else (around[k] / 1.5, around[k] * 1.5)
-    return [{k: float(np.exp(rng.uniform(*np.log(box(k))))) for k in BOX} for _ in range(n)]
+def draw(rng, n, box, around=None):
+    """``n`` candidates log-uniform over ``box``, or within a factor of 1.5 of the candidate
+    ``around`` (a local search about the shipped values)."""
+    def bounds(k):
+        return box[k] if around is None else (around[k] / 1.5, around[k] * 1.5)
+    return [{k: float(np.exp(rng.uniform(*np.log(bounds(k))))) for k in box} for _ in range(n)]
 
 
-def current():
+def current(box):
+    """The shipped values of the names of ``box``."""
     m = load_config(os.path.join(ROOT, CABINS[0])).mpc
-    return {'split_xy_hz': m.split_hz[0], 'split_z_hz': m.split_hz[2],
-            'split_rp_hz': m.split_hz[3], 'split_yaw_hz': m.split_hz[5],
-            'weight_w': m.weight_angular_velocity[0], 'cutoff_hz': m.prediction_cutoff_hz,
-            'terminal': m.terminal_weight}
+    values = {'split_xy_hz': m.split_hz[0], 'split_z_hz': m.split_hz[2],
+              'split_rp_hz': m.split_hz[3], 'split_yaw_hz': m.split_hz[5],
+              'weight_w': m.weight_angular_velocity[0], 'cutoff_hz': m.prediction_cutoff_hz,
+              'terminal': m.terminal_weight, 'weight_f_xy': m.weight_specific_force[0],
+              'weight_pos_xy': m.weight_position[0], 'weight_vel_xy': m.weight_velocity[0],
+              'weight_acc_xy': m.weight_acceleration[0], 'horizon_s': m.horizon_s,
+              'decay_s': m.prediction_decay_s}
+    return {k: float(values[k]) for k in box}
 
 
 def show(x):
@@ -115,9 +151,12 @@ def main(argv=None):
     ap.add_argument('--seed', type=int, default=0)
     ap.add_argument('--around', action='store_true',
                     help='draw within a factor of 1.5 of the shipped values (a local search)')
+    ap.add_argument('--group', choices=sorted(GROUPS), default='split',
+                    help='which parameters to search (default: split)')
     args = ap.parse_args(argv)
-    xs = [current()] + draw(np.random.default_rng(args.seed), args.candidates,
-                            current() if args.around else None)
+    box = GROUPS[args.group]
+    xs = [current(box)] + draw(np.random.default_rng(args.seed), args.candidates, box,
+                               current(box) if args.around else None)
     with multiprocessing.Pool(args.workers) as pool:
         ratios = pool.map(evaluate, [(x, TUNING) for x in xs], chunksize=1)
         scored = sorted(zip([objective(r) for r in ratios], range(len(xs))))
