@@ -24,8 +24,19 @@ node takes them one message at a time (washout_filter about 0.08 ms and inverse_
 the rest: what counts there is how soon the graph is back on schedule
 (``burst_recovery_max_ms``, from the burst to the last sample above the target).
 
-Usage: ``python bench/soak.py [--duration-s 600] [--rate-hz 1000]``; exit code 1 when a limit
-was violated, a NaN/Inf was published or a process died.
+Beside them runs a scheduling probe (this script with ``--probe``, at the control path's
+priority): it sleeps to every millisecond and logs the wake-ups that come more than 2 ms late,
+the machine's own stalls (the hypervisor's, the kernel's), which no process of that priority
+could avoid. The worst latencies are shown with the probe's largest stall while the sample
+was on its way, and the summary adds ``machine_max_stall_ms``.
+
+With ``--realtime-priority N`` the control path (washout_filter, inverse_kinematics, the
+fuzzing sensor and this monitor) runs under ``SCHED_FIFO`` at ``N`` (the nodes'
+``realtime_priority`` parameter), as a platform's control computer would; the sensation
+evaluator stays under the ordinary scheduler.
+
+Usage: ``python bench/soak.py [--duration-s 600] [--rate-hz 1000] [--realtime-priority 50]``;
+exit code 1 when a limit was violated, a NaN/Inf was published or a process died.
 """
 
 import argparse
@@ -49,6 +60,7 @@ from washout_ros.core import config as cfg
 from washout_ros.nodes.common import (
     make_executor,
     renice_process,
+    set_realtime_process,
     ShutdownSignals,
     spin_until_shutdown,
     STREAM_QOS,
@@ -67,6 +79,10 @@ TARGET_MS = 10.0
 BURST_WINDOW_S = 0.25
 EVENTS = ('nan', 'inf', 'huge', 'repeat', 'back', 'jump', 'jump_back', 'burst', 'drop',
           'vanish')
+#: The scheduling probe wakes every PROBE_PERIOD_S and logs every wake-up later than
+#: PROBE_REPORT_MS.
+PROBE_PERIOD_S = 0.001
+PROBE_REPORT_MS = 2.0
 
 
 # ------------------------------------------------------------------------------------------
@@ -165,6 +181,48 @@ def fuzzer(rate_hz, event_period_s, seed):
         rclpy.try_shutdown()
         stop.ignore_from_now_on()
     return 0
+
+
+# ------------------------------------------------------------------------------------------
+# the scheduling probe (its own process)
+# ------------------------------------------------------------------------------------------
+
+def probe():
+    """The machine's own scheduling latency beside the graph (what cyclictest measures): a
+    loop that sleeps to the next millisecond and logs, on stderr, every wake-up later than
+    PROBE_REPORT_MS as ``stall <monotonic s> <late ms>``, until SIGTERM. It runs at the
+    control path's priority; a stall it sees is one no process of that priority could
+    avoid (the hypervisor, the kernel), and the graph's latency cannot be below it."""
+    import signal
+
+    stop = []
+    signal.signal(signal.SIGTERM, lambda *_: stop.append(True))
+    signal.signal(signal.SIGINT, lambda *_: stop.append(True))
+    nxt = time.monotonic() + PROBE_PERIOD_S
+    while not stop:
+        time.sleep(max(0.0, nxt - time.monotonic()))
+        now = time.monotonic()
+        late_ms = (now - nxt) * 1e3
+        if late_ms > PROBE_REPORT_MS:
+            print(f'stall {now:.6f} {late_ms:.2f}', file=sys.stderr, flush=True)
+        nxt += PROBE_PERIOD_S
+        if now > nxt:
+            nxt = now + PROBE_PERIOD_S      # after a stall: on from now, no catching up
+    return 0
+
+
+def probe_stalls(probe_log):
+    """The probe's stalls as ``(monotonic time at its end, ms)``."""
+    out = []
+    try:
+        with open(probe_log, encoding='utf-8') as fh:
+            for line in fh:
+                parts = line.split()
+                if len(parts) == 3 and parts[0] == 'stall':
+                    out.append((float(parts[1]), float(parts[2])))
+    except OSError:
+        pass
+    return out
 
 
 # ------------------------------------------------------------------------------------------
@@ -338,9 +396,11 @@ def burst_recovery(times, lat_ms, events, window_s, target_ms):
     return out
 
 
-def worst_latencies(mon, events, exclude=None, n=8):
+def worst_latencies(mon, events, exclude=None, n=8, stalls=()):
     """The ``n`` largest latencies (of the samples not in ``exclude``), each with the fuzz event
-    just before it (if within 1 s): what a stall follows tells what causes it."""
+    just before it (if within 1 s), what a stall follows tells what causes it, and the
+    largest stall of the scheduling probe while that sample was on its way (``stalls``,
+    :func:`probe_stalls`)."""
     if not mon.latencies:
         return 'none'
     lat = np.array(mon.latencies) * 1e3
@@ -361,6 +421,10 @@ def worst_latencies(mon, events, exclude=None, n=8):
         cause = ''
         if before and times[i] - before[-1][0] < 1.0:
             cause = f', {before[-1][1]} {1e3 * (times[i] - before[-1][0]):.0f} ms before'
+        machine = [ms for t, ms in stalls
+                   if times[i] - 0.005 <= t <= times[i] + lat[i] * 1e-3 + 0.005]
+        if machine:
+            cause += f', machine stall {max(machine):.1f} ms'
         out.append(f'{lat[i]:.1f} ms at {times[i] - t0:.1f} s (to platform/pose '
                    f'{pose[i]:.1f} ms{cause})')
     return '; '.join(out)
@@ -378,12 +442,27 @@ def _renice(value):
     return value
 
 
-def run_soak(duration_s, rate_hz, warmup_s, event_period_s, seed, control_nice):
+def _realtime(priority):
+    """``set_realtime_process(priority)``; the priority applied (0 when none or refused)."""
+    if not priority:
+        return 0
+    try:
+        set_realtime_process(priority)
+    except OSError:
+        return 0
+    return priority
+
+
+def run_soak(duration_s, rate_hz, warmup_s, event_period_s, seed, control_nice,
+             realtime_priority=0):
     domain = unique_domain_id(97)
     # The control path (the fuzzing sensor, washout_filter, inverse_kinematics) and this
-    # monitor get a core first (cpu_nice); the sensation evaluator keeps its default (+10).
-    params = {'inverse_kinematics': {'rate_hz': rate_hz, 'cpu_nice': control_nice},
-              'washout_filter': {'cpu_nice': control_nice}}
+    # monitor get a core first (cpu_nice, and SCHED_FIFO with realtime_priority); the
+    # sensation evaluator keeps its default (+10).
+    params = {'inverse_kinematics': {'rate_hz': rate_hz, 'cpu_nice': control_nice,
+                                     'realtime_priority': realtime_priority},
+              'washout_filter': {'cpu_nice': control_nice,
+                                 'realtime_priority': realtime_priority}}
     config = cfg.default_config_path()
     geometry = cfg.platform_geometry(cfg.load_parameters(config))
     logs = tempfile.mkdtemp(prefix='soak_')
@@ -394,7 +473,7 @@ def run_soak(duration_s, rate_hz, warmup_s, event_period_s, seed, control_nice):
     node = rclpy.create_node('soak_monitor', context=ctx)
     ex = make_executor(ctx)
     ex.add_node(node)
-    fuzz = None
+    fuzz = prober = None
     try:
         graph.start()
         mon = Monitor(node, geometry)
@@ -407,10 +486,16 @@ def run_soak(duration_s, rate_hz, warmup_s, event_period_s, seed, control_nice):
         spin(30.0, lambda: (node.count_subscribers('vehicle/imu') >= 3
                             and node.count_publishers('platform/joint_states') >= 1
                             and node.count_subscribers('platform/pose') >= 1))
+        prober = subprocess.Popen([sys.executable, os.path.abspath(__file__), '--probe',
+                                   '--control-nice', str(control_nice), '--realtime-priority',
+                                   str(realtime_priority)], env=env, stdin=subprocess.DEVNULL,
+                                  stdout=subprocess.DEVNULL,
+                                  stderr=open(os.path.join(logs, 'probe.log'), 'w'))
         fuzz = subprocess.Popen([sys.executable, os.path.abspath(__file__), '--fuzzer',
                                  '--rate-hz', str(rate_hz), '--event-period-s',
                                  str(event_period_s), '--seed', str(seed), '--control-nice',
-                                 str(control_nice)], env=env,
+                                 str(control_nice), '--realtime-priority',
+                                 str(realtime_priority)], env=env,
                                 stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                                 stderr=open(os.path.join(logs, 'fuzzer.log'), 'w'))
         spin(20.0, lambda: node.count_publishers('vehicle/imu') >= 1)
@@ -421,6 +506,7 @@ def run_soak(duration_s, rate_hz, warmup_s, event_period_s, seed, control_nice):
         gc.freeze()
         watch_garbage_collection(float(os.environ.get('WASHOUT_ROS_GC_LOG_MS', '1e9')))
         reniced = _renice(control_nice)
+        realtime = _realtime(realtime_priority)
         pids = {**{n: p.pid for n, p in graph.processes.items()}, 'fuzzer': fuzz.pid}
         spin(min(warmup_s, duration_s / 2))
         rss0 = {n: _rss_mb(p) for n, p in pids.items()}
@@ -443,6 +529,13 @@ def run_soak(duration_s, rate_hz, warmup_s, event_period_s, seed, control_nice):
         if fuzz is not None and fuzz.poll() is None:
             fuzz.kill()
             fuzz.wait()
+        if prober is not None:
+            prober.terminate()
+            try:
+                prober.wait(5.0)
+            except subprocess.TimeoutExpired:
+                prober.kill()
+                prober.wait()
         codes = graph.stop()
         ex.shutdown()
         node.destroy_node()
@@ -457,6 +550,8 @@ def run_soak(duration_s, rate_hz, warmup_s, event_period_s, seed, control_nice):
     burst = after_bursts(times, events, BURST_WINDOW_S)
     lat = lat_all[~burst] if np.any(~burst) else np.array([math.nan])
     recovery = burst_recovery(times, lat_all, events, BURST_WINDOW_S, TARGET_MS)
+    stalls = [(t, ms) for t, ms in probe_stalls(os.path.join(logs, 'probe.log'))
+              if t_start <= t <= t_end]
     faults = {k[len('faults_'):]: v for k, v in mon.ik_values.items() if k.startswith('faults_')}
     print(f'logs: {logs}; exit codes {codes}')
     print(f'messages in: {mon.counts["imu_in"]} vehicle/imu; out: {mon.counts["poses_out"]} '
@@ -466,7 +561,12 @@ def run_soak(duration_s, rate_hz, warmup_s, event_period_s, seed, control_nice):
           f'{np.max(lat):.2f} ms, p99 {np.percentile(lat, 99):.2f} ms, median '
           f'{np.median(lat):.2f} ms ({lat.size} pairs; left out: {int(burst.sum())} that '
           f'arrived within {1e3 * BURST_WINDOW_S:.0f} ms after one of {len(recovery)} bursts)')
-    print('worst on schedule, one per stall: ' + worst_latencies(mon, events, burst))
+    print('worst on schedule, one per stall: ' + worst_latencies(mon, events, burst,
+                                                                  stalls=stalls))
+    print(f"scheduling probe (a process at the control path's priority waking every "
+          f'{1e3 * PROBE_PERIOD_S:g} ms): {len(stalls)} wake-ups later than '
+          f'{PROBE_REPORT_MS:g} ms, the latest {max((ms for _, ms in stalls), default=0):.1f} '
+          f'ms')
     if recovery:
         sizes, worst, rec = (np.array(c) for c in zip(*recovery))
         i = int(np.argmax(rec))
@@ -481,6 +581,7 @@ def run_soak(duration_s, rate_hz, warmup_s, event_period_s, seed, control_nice):
     growth = max(rss1[n] - rss0[n] for n in pids)
     summary = {
         'duration_s': f'{elapsed:.0f}', 'rate_hz': f'{rate_hz:g}', 'control_nice': reniced,
+        'realtime_priority': realtime,
         'load_avg_1min': f'{load0:.1f}->{os.getloadavg()[0]:.1f}',
         'imu_in': mon.counts['imu_in'], 'poses_out': mon.counts['poses_out'],
         'joint_states_out': mon.counts['joint_states_out'],
@@ -489,6 +590,7 @@ def run_soak(duration_s, rate_hz, warmup_s, event_period_s, seed, control_nice):
         'bursts': len(recovery),
         'burst_max_latency_ms': f'{max((c[1] for c in recovery), default=math.nan):.1f}',
         'burst_recovery_max_ms': f'{max((c[2] for c in recovery), default=math.nan):.0f}',
+        'machine_max_stall_ms': f'{max((ms for _, ms in stalls), default=0.0):.1f}',
         'violations': mon.violations, 'nonfinite': mon.nonfinite,
         'faults': sum(int(v) for v in faults.values()), 'alive': f'{alive}/4',
         **{f'rss_mb_{n}': f'{rss0[n]:.1f}->{rss1[n]:.1f}' for n in pids},
@@ -511,13 +613,24 @@ def main(argv=None):
                     help='cpu_nice of washout_filter and inverse_kinematics, and the niceness of '
                          'the fuzzer and this monitor (0: ordinary priority; below 0 needs '
                          'root, else it is refused and reported as 0)')
+    ap.add_argument('--realtime-priority', type=int, default=0,
+                    help='realtime_priority (SCHED_FIFO) of washout_filter and '
+                         'inverse_kinematics, and of the fuzzer and this monitor (0: the '
+                         'ordinary scheduler; needs CAP_SYS_NICE or an rtprio limit, else it is '
+                         'refused and reported as 0)')
     ap.add_argument('--fuzzer', action='store_true', help=argparse.SUPPRESS)
+    ap.add_argument('--probe', action='store_true', help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
+    if a.probe:
+        _renice(a.control_nice)
+        _realtime(a.realtime_priority)
+        return probe()
     if a.fuzzer:
         _renice(a.control_nice)
+        _realtime(a.realtime_priority)
         return fuzzer(int(a.rate_hz), a.event_period_s, a.seed)
     return run_soak(a.duration_s, a.rate_hz, a.warmup_s, a.event_period_s, a.seed,
-                    a.control_nice)
+                    a.control_nice, a.realtime_priority)
 
 
 if __name__ == '__main__':

@@ -411,6 +411,61 @@ def test_live_executables_run_their_maths_on_one_thread(entry, monkeypatch):
                 os.environ[v] = value
 
 
+def test_realtime_priority_applies_to_every_thread_of_the_process():
+    # As cpu_nice: the middleware's threads exist before the node applies it. In a child
+    # process (SCHED_FIFO stays with the process); where the machine refuses it (no
+    # CAP_SYS_NICE, no rtprio limit), the node warns and runs on (apply_realtime), and this
+    # test has nothing to check.
+    code = """
+import os, threading
+from washout_ros.nodes.common import set_realtime_process
+ready, done = threading.Event(), threading.Event()
+tid = []
+def worker():
+    tid.append(threading.get_native_id()); ready.set(); done.wait()
+t = threading.Thread(target=worker); t.start(); ready.wait()
+try:
+    set_realtime_process(7)
+except PermissionError:
+    print('refused')
+else:
+    for task in (threading.get_native_id(), tid[0]):
+        print(os.sched_getscheduler(task) == os.SCHED_FIFO, os.sched_getparam(task).sched_priority)
+done.set(); t.join()
+"""
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 0, out.stderr
+    if out.stdout.strip() == 'refused':
+        pytest.skip('SCHED_FIFO refused on this machine')
+    assert out.stdout.split() == ['True', '7', 'True', '7']
+
+
+def test_a_refused_realtime_priority_is_a_warning_and_the_node_runs_on(monkeypatch):
+    from washout_ros.nodes import common
+
+    def refuse(*_):
+        raise PermissionError(1, 'Operation not permitted')
+
+    class Node:
+        warnings = []
+
+        def has_parameter(self, name):
+            return name == 'realtime_priority'
+
+        def get_parameter(self, name):
+            return type('P', (), {'value': 50})()
+
+        def get_logger(self):
+            return type('L', (), {'warning': Node.warnings.append,
+                                  'info': lambda *_: None})()
+
+    monkeypatch.setattr(common.os, 'sched_setscheduler', refuse)
+    assert common.apply_realtime(Node()) == 0
+    assert 'realtime_priority 50 refused' in Node.warnings[0]
+    assert 'rtprio' in Node.warnings[0]
+
+
 def test_cpu_nice_applies_to_every_thread_of_the_process():
     # os.nice changes only the calling thread; the middleware's threads exist before the node
     # applies cpu_nice. Raising niceness cannot be undone without root: in a child process.

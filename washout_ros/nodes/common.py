@@ -96,7 +96,8 @@ __all__ = [
     'ros_arguments',
     'check_params_file', 'params_file_problem', 'rcl_reason', 'watch_garbage_collection',
     'Throttle', 'prime_logging',
-    'nice_spec', 'apply_nice', 'node_factory',
+    'nice_spec', 'apply_nice', 'node_factory', 'realtime_spec', 'set_realtime_process',
+    'apply_realtime',
 ]
 
 RCLError = rclpy_implementation.RCLError
@@ -351,11 +352,62 @@ def apply_nice(node):
     return value
 
 
+def realtime_spec():
+    """The ``realtime_priority`` parameter of a control-path node run as its own process."""
+    return Spec('realtime_priority', 0, 'SCHED_FIFO priority this process gives every one of '
+                'its threads at start-up when run as its own executable (0: none, the ordinary '
+                'scheduler; 1-99: real time, ahead of every ordinary process, as a ros2_control '
+                'controller manager runs; needs CAP_SYS_NICE or an rtprio limit in '
+                '/etc/security/limits.conf, and is refused with a warning otherwise)', 0, 99,
+                read_only=True)
+
+
+def set_realtime_process(priority):
+    """Put every thread of this process under ``SCHED_FIFO`` at ``priority`` (1-99).
+
+    As for :func:`renice_process`, the middleware's threads (through which every message
+    reaches the executor) exist before the node applies it; threads started later inherit the
+    policy from their creator. Raises OSError when refused (no CAP_SYS_NICE, no rtprio limit).
+    """
+    param = os.sched_param(int(priority))
+    try:
+        tids = [int(t) for t in os.listdir('/proc/self/task')]
+    except OSError:
+        tids = [0]
+    for tid in tids:
+        try:
+            os.sched_setscheduler(tid, os.SCHED_FIFO, param)
+        except ProcessLookupError:
+            continue          # a thread that has ended meanwhile
+
+
+def apply_realtime(node):
+    """:func:`set_realtime_process` by ``realtime_priority`` for a node that declares it and
+    runs alone in its process (its ``main``); the priority applied (0 when none or refused)."""
+    if not node.has_parameter('realtime_priority'):
+        return 0
+    value = node.get_parameter('realtime_priority').value
+    if not value:
+        return 0
+    try:
+        set_realtime_process(value)
+    except OSError as exc:
+        node.get_logger().warning(
+            f'realtime_priority {value} refused ({exc.strerror}); running under the ordinary '
+            'scheduler. Give the user an rtprio limit (for example "@realtime - rtprio 99" in '
+            '/etc/security/limits.conf and the user in group realtime) or CAP_SYS_NICE')
+        return 0
+    node.get_logger().info(f'running under SCHED_FIFO at priority {value}')
+    return value
+
+
 def node_factory(cls):
-    """A factory for :func:`run`: the node, then its ``cpu_nice`` applied."""
+    """A factory for :func:`run`: the node, then its ``cpu_nice`` and ``realtime_priority``
+    applied."""
     def factory():
         node = cls()
         apply_nice(node)
+        apply_realtime(node)
         return node
 
     factory.__module__ = cls.__module__

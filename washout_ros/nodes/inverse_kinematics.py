@@ -100,6 +100,7 @@ from washout_ros.nodes.common import (
     nice_spec,
     node_factory,
     platform_specs,
+    realtime_spec,
     run,
     SENSOR_QOS,
     Spec,
@@ -144,6 +145,7 @@ def specs():
         Spec('command_joints', list(LEG_NAMES), "order of the values in a length command: the "
              "controller's joints list, a permutation of leg_1 ... leg_6", read_only=True),
         nice_spec(0),
+        realtime_spec(),
     ]
 
 

@@ -84,6 +84,7 @@ from washout_ros.nodes.common import (
     nice_spec,
     node_factory,
     platform_specs,
+    realtime_spec,
     run,
     SENSOR_QOS,
     Spec,
@@ -115,6 +116,7 @@ def specs():
         Spec('max_gap_s', DEFAULT_MAX_GAP_S, 'a stamp jump larger than this (forward or back) '
              'resets the filters, s', 0.001, 3600.0, read_only=True),
         nice_spec(0),
+        realtime_spec(),
     ]
 
 
