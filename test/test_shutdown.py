@@ -127,6 +127,12 @@ def _finish(procs):
         try:
             code = p.wait(timeout=max(0.1, deadline - time.monotonic()))
         except subprocess.TimeoutExpired:
+            # where it waits: the entry points print every thread's stack on SIGUSR1
+            os.killpg(p.pid, signal.SIGUSR1)
+            try:
+                p.wait(timeout=3.0)
+            except subprocess.TimeoutExpired:
+                pass
             os.killpg(p.pid, signal.SIGKILL)
             p.wait()
             code = 'hung'

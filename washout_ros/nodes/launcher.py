@@ -15,8 +15,12 @@ are 2x2 to 14x14, where BLAS threads only cost. With OpenBLAS' default of a thre
 new sample interval's ``expm`` in ``washout_filter`` took a median 1.8 ms and up to 48 ms on a
 loaded 2-core machine (the threads wait for cores the other nodes hold), against 0.17 ms
 median on one thread: the largest stall of ``bench/soak.py``. A value the user has set is kept.
+
+Every entry point prints the stacks of all its Python threads on SIGUSR1 (:mod:`faulthandler`),
+to see where a process that does not stop is waiting.
 """
 
+import faulthandler
 import os
 import signal
 
@@ -34,6 +38,9 @@ def _record(signum, frame):
 def _catch():
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, _record)
+    # ``kill -USR1 <pid>`` prints every Python thread's stack to stderr, also while the main
+    # thread is blocked in C (a node that does not stop: what it waits for)
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
 
 
 #: Thread counts of the BLAS and OpenMP runtimes numpy and scipy may load (module doc).
