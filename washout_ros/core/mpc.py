@@ -567,9 +567,8 @@ class _CueingQP:
         washout-point pose(s) ``lin_w`` ((6,) or (N, 6)) to linearise about, the offset of W
         from the centre, the input before the first step (for the jerk term), the
         vehicle's roll and pitch rates the platform may follow, (2,) or (N, 2), and the pose
-        and pose rate ``added`` to the platform centre's beside the MPC ((12,) or (N, 12): the
-        classical filter's part above the split), which the actuator lengths must make room
-        for and which counts in the tilt rate."""
+        ``added`` to the platform centre's beside the MPC ((6,) or (N, 6): the classical
+        filter's part above the split), which the actuator lengths must make room for."""
         p, nx, g = self.mpc, self.model.nx, self.geometry
         n = self.n_steps
         lo, up = self.lower, self.upper
@@ -581,14 +580,13 @@ class _CueingQP:
             lo[k * nx:(k + 1) * nx] = rhs
             up[k * nx:(k + 1) * nx] = rhs
         lin = np.atleast_2d(lin_w)
-        if added is None:
-            added = np.zeros(12)
-        if np.ndim(added) == 2 and lin.shape[0] == 1:
+        if added is not None and np.ndim(added) == 2 and lin.shape[0] == 1:
             lin = np.repeat(lin, n, axis=0)
         q_c = lin.copy()
         for i in range(q_c.shape[0]):
             q_c[i, 0:3] -= np.array(rotate_zyx(*lin[i, 3:6], offset)) - offset
-        q_c += np.atleast_2d(added)[:, 0:6]   # linearised about the whole pose commanded
+        if added is not None:
+            q_c += added          # linearised about the whole pose commanded
         jac = length_jacobian(g, q_c).reshape(-1, 6, 6) @ to_centre
         lengths = leg_lengths(g, q_c).reshape(-1, 6)
         base = np.einsum('kij,kj->ki', jac, lin) - lengths
@@ -604,9 +602,8 @@ class _CueingQP:
         up[r0 + n_l:r0 + 2 * n_l] = rate
         r1 = r0 + 2 * n_l
         w = np.broadcast_to(turn_rates, (n, 2))
-        beside = np.broadcast_to(np.atleast_2d(added)[:, 9:11], (n, 2))
-        lo[r1:] = (np.minimum(0.0, w) - self.tilt_rate_rp - beside).reshape(-1)
-        up[r1:] = (np.maximum(0.0, w) + self.tilt_rate_rp - beside).reshape(-1)
+        lo[r1:] = (np.minimum(0.0, w) - self.tilt_rate_rp).reshape(-1)
+        up[r1:] = (np.maximum(0.0, w) + self.tilt_rate_rp).reshape(-1)
         self.jac_values = np.concatenate([jac.reshape(-1), jac.reshape(-1)])
         self.q[self.ui0:self.ui0 + 6] = -self.jerk0 * u_prev
 
@@ -753,7 +750,7 @@ class MpcCueing:
         row[0:6] = q
         centre_from_washout_point(row, self._offset)
         if self._added is not None:
-            row[0:6] += self._added[0:6]
+            row[0:6] += self._added
         lengths = leg_lengths(self.geometry, row[0:6])
         return bool(np.all(lengths >= self.geometry.min_length_m) and
                     np.all(lengths <= self.geometry.max_length_m))
@@ -825,7 +822,7 @@ class MpcCueing:
             # the classical part's pose, held over the horizon: the actuator lengths make
             # room for it. Not its rates in the tilt-rate bounds (module doc, *Frequency
             # split*; low-passed at the prediction cutoff they still cost: rough slalom 0.74)
-            self._added = np.concatenate([split[6:12], np.zeros(6)])
+            self._added = split[6:12].copy()
         else:
             r_now = r_raw
         if not first:
@@ -998,9 +995,8 @@ class OptimalCueing:
         # its rates not in the tilt-rate bounds, as live (MpcCueing._sample): the bound has
         # the live MPC's constraints (with them, it was worse than the live MPC on
         # motorway_rough, SPAAG: 0.47 of standing still against 0.23)
-        added = None if high is None else np.concatenate(
-            [np.stack([np.interp(edges[1:], ts, high[:, i]) for i in range(6)], axis=1),
-             np.zeros((n, 6))], axis=1)
+        added = None if high is None else np.stack(
+            [np.interp(edges[1:], ts, high[:, i]) for i in range(6)], axis=1)
         for _ in range(1 + self.relinearisations):
             qp.fill(x0, ref, lin, d, to_centre, np.zeros(6), ref[:, 3:5], added)
             status, result = qp.solve()
