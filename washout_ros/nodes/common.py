@@ -97,7 +97,7 @@ __all__ = [
     'check_params_file', 'params_file_problem', 'rcl_reason', 'watch_garbage_collection',
     'Throttle', 'prime_logging',
     'nice_spec', 'apply_nice', 'node_factory', 'realtime_spec', 'set_realtime_process',
-    'apply_realtime',
+    'apply_realtime', 'release_executor',
 ]
 
 RCLError = rclpy_implementation.RCLError
@@ -1109,6 +1109,21 @@ def make_executor(context=None):
     return SingleThreadedExecutor(**kwargs)
 
 
+def release_executor(executor):
+    """Shut ``executor`` down (None: nothing), before the nodes it spins are destroyed.
+
+    The EventsExecutor registers a callback with the middleware on every entity of its nodes
+    and unregisters them when it shuts down, which its destructor does if nobody did. Left to
+    the destructor, that ran when the entry point returned, after the nodes had been destroyed
+    and the context shut down, and now and then it never returned: ``inverse_kinematics`` hung
+    there after SIGTERM in a CI run (the stack, from SIGUSR1, ended in rclpy's
+    ``EventHandler.__exit__`` called by that teardown), and ``vehicle_model`` after a double
+    SIGINT in another. Shut down first, the executor lets go of live entities.
+    """
+    if executor is not None:
+        executor.shutdown()
+
+
 def spin_until_shutdown(executor, condition=None, stop=None, context=None):
     """Spin until ``stop`` is set (:class:`ShutdownSignals`), the context shuts down, or
     ``condition()`` holds.
@@ -1202,6 +1217,7 @@ def run(factory, args=None, specs=None, default_params=True, until=None):
         return EXIT_CONFIG
     nodes = []
     code = 0
+    ex = None
     try:
         built = factory()
         nodes = list(built) if isinstance(built, (list, tuple)) else [built]
@@ -1221,6 +1237,7 @@ def run(factory, args=None, specs=None, default_params=True, until=None):
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        release_executor(ex)
         for n in nodes:
             n.destroy_node()
         rclpy.try_shutdown()

@@ -44,6 +44,7 @@ from washout_ros.nodes.common import (
     make_executor,
     prime_logging,
     print_help_if_asked,
+    release_executor,
     report_undeclared,
     ShutdownSignals,
     spin_until_shutdown,
@@ -107,6 +108,7 @@ def main(args=None):
         stop.ignore_from_now_on()
         return EXIT_CONFIG
     nodes = []
+    executor = None
     code = 0
     try:
         nodes = build_graph()
@@ -133,6 +135,7 @@ def main(args=None):
         if len(nodes) == 4:
             nodes[3].finish()
             print(summary(nodes), flush=True)
+        release_executor(executor)
         for n in nodes:
             n.destroy_node()
         rclpy.try_shutdown()
