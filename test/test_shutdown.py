@@ -127,19 +127,36 @@ def _finish(procs):
         try:
             code = p.wait(timeout=max(0.1, deadline - time.monotonic()))
         except subprocess.TimeoutExpired:
-            # where it waits: the entry points print every thread's stack on SIGUSR1
+            # where it waits: the entry points print every thread's stack on SIGUSR1, and gdb
+            # (where installed) the native stacks, the middleware's threads included
             os.killpg(p.pid, signal.SIGUSR1)
             try:
                 p.wait(timeout=3.0)
             except subprocess.TimeoutExpired:
                 pass
+            native = _native_stacks(p.pid)
             os.killpg(p.pid, signal.SIGKILL)
             p.wait()
             code = 'hung'
+        else:
+            native = ''
         p.log_file.close()
         with open(p.log_path, encoding='utf-8', errors='replace') as fh:
-            results.append((os.path.basename(p.args[0]), code, fh.read()))
+            results.append((os.path.basename(p.args[0]), code, fh.read() + native))
     return results
+
+
+def _native_stacks(pid):
+    """Every thread's native stack of a process that does not stop, by gdb ('' without gdb)."""
+    import shutil
+    if shutil.which('gdb') is None:
+        return ''
+    try:
+        out = subprocess.run(['gdb', '-p', str(pid), '-batch', '-ex', 'thread apply all bt 30'],
+                             capture_output=True, text=True, timeout=60)
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        return f'\n(gdb failed: {exc})'
+    return '\nnative stacks (gdb):\n' + out.stdout[-20000:]
 
 
 def _check(results, expected_code=0):
