@@ -411,19 +411,32 @@ def test_live_executables_run_their_maths_on_one_thread(entry, monkeypatch):
                 os.environ[v] = value
 
 
-def test_realtime_priority_applies_to_every_thread_of_the_process():
-    # As cpu_nice: the middleware's threads exist before the node applies it. In a child
-    # process (SCHED_FIFO stays with the process); where the machine refuses it (no
-    # CAP_SYS_NICE, no rtprio limit), the node warns and runs on (apply_realtime), and this
-    # test has nothing to check.
-    code = """
+#: Child-process code: a second thread, started before the code that follows runs (as the
+#: middleware's threads are before a node applies its priority); its id in ``tid[0]``. The
+#: code ends with ``done.set(); t.join()``.
+_WITH_A_SECOND_THREAD = """
 import os, threading
-from washout_ros.nodes.common import set_realtime_process
 ready, done = threading.Event(), threading.Event()
 tid = []
 def worker():
     tid.append(threading.get_native_id()); ready.set(); done.wait()
 t = threading.Thread(target=worker); t.start(); ready.wait()
+"""
+
+
+def _run_with_a_second_thread(code):
+    return subprocess.run([sys.executable, '-c', _WITH_A_SECOND_THREAD + code + """
+done.set(); t.join()
+"""], capture_output=True, text=True, timeout=60)
+
+
+def test_realtime_priority_applies_to_every_thread_of_the_process():
+    # As cpu_nice: the middleware's threads exist before the node applies it. In a child
+    # process (SCHED_FIFO stays with the process); where the machine refuses it (no
+    # CAP_SYS_NICE, no rtprio limit), the node warns and runs on (apply_realtime), and this
+    # test has nothing to check.
+    out = _run_with_a_second_thread("""
+from washout_ros.nodes.common import set_realtime_process
 try:
     set_realtime_process(7)
 except PermissionError:
@@ -431,10 +444,7 @@ except PermissionError:
 else:
     for task in (threading.get_native_id(), tid[0]):
         print(os.sched_getscheduler(task) == os.SCHED_FIFO, os.sched_getparam(task).sched_priority)
-done.set(); t.join()
-"""
-    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
-                         timeout=60)
+""")
     assert out.returncode == 0, out.stderr
     if out.stdout.strip() == 'refused':
         pytest.skip('SCHED_FIFO refused on this machine')
@@ -469,21 +479,12 @@ def test_a_refused_realtime_priority_is_a_warning_and_the_node_runs_on(monkeypat
 def test_cpu_nice_applies_to_every_thread_of_the_process():
     # os.nice changes only the calling thread; the middleware's threads exist before the node
     # applies cpu_nice. Raising niceness cannot be undone without root: in a child process.
-    code = """
-import os, threading
+    out = _run_with_a_second_thread("""
 from washout_ros.nodes.common import renice_process
-ready, done = threading.Event(), threading.Event()
-tid = []
-def worker():
-    tid.append(threading.get_native_id()); ready.set(); done.wait()
-t = threading.Thread(target=worker); t.start(); ready.wait()
 before = os.getpriority(os.PRIO_PROCESS, tid[0])
 renice_process(3)
 print(os.getpriority(os.PRIO_PROCESS, threading.get_native_id()) - before,
       os.getpriority(os.PRIO_PROCESS, tid[0]) - before)
-done.set(); t.join()
-"""
-    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
-                         timeout=60)
+""")
     assert out.returncode == 0, out.stderr
     assert out.stdout.split() == ['3', '3']

@@ -315,6 +315,21 @@ def nice_spec(default):
                 read_only=True)
 
 
+def _for_every_thread(apply):
+    """``apply(tid)`` for every thread of this process (``/proc/self/task``; where that does
+    not exist, ``apply(0)``: the calling thread). A thread that ends meanwhile is skipped;
+    any other OSError (a refusal) is raised."""
+    try:
+        tids = [int(t) for t in os.listdir('/proc/self/task')]
+    except OSError:
+        tids = [0]
+    for tid in tids:
+        try:
+            apply(tid)
+        except ProcessLookupError:
+            continue          # a thread that has ended meanwhile
+
+
 def renice_process(value):
     """Add ``value`` to the niceness of every thread of this process.
 
@@ -322,19 +337,13 @@ def renice_process(value):
     the middleware started with the node (Fast DDS' receive and event threads, through which
     every message reaches the executor) kept the ordinary priority and waited for a core like
     anything else on the machine. Threads started later inherit from their creator. Where
-    ``/proc/self/task`` does not exist, ``os.nice``. Raises OSError when refused.
+    ``/proc/self/task`` does not exist, the calling thread's. Raises OSError when refused.
     """
-    try:
-        tids = [int(t) for t in os.listdir('/proc/self/task')]
-    except OSError:
-        os.nice(value)
-        return
-    for tid in tids:
-        try:
-            current = os.getpriority(os.PRIO_PROCESS, tid)
-        except ProcessLookupError:
-            continue          # a thread that has ended meanwhile
+    def renice(tid):
+        current = os.getpriority(os.PRIO_PROCESS, tid)
         os.setpriority(os.PRIO_PROCESS, tid, max(-20, min(19, current + value)))
+
+    _for_every_thread(renice)
 
 
 def apply_nice(node):
@@ -370,15 +379,7 @@ def set_realtime_process(priority):
     policy from their creator. Raises OSError when refused (no CAP_SYS_NICE, no rtprio limit).
     """
     param = os.sched_param(int(priority))
-    try:
-        tids = [int(t) for t in os.listdir('/proc/self/task')]
-    except OSError:
-        tids = [0]
-    for tid in tids:
-        try:
-            os.sched_setscheduler(tid, os.SCHED_FIFO, param)
-        except ProcessLookupError:
-            continue          # a thread that has ended meanwhile
+    _for_every_thread(lambda tid: os.sched_setscheduler(tid, os.SCHED_FIFO, param))
 
 
 def apply_realtime(node):
