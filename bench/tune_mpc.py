@@ -50,33 +50,28 @@ GROUPS = {
 }
 
 
-def _with(arr, idx, value):
-    out = np.array(arr, dtype=float)
-    out[list(idx)] = value
-    return out
+#: candidate name -> (MpcParameters field, the indices it sets; None: a number)
+PARAMETERS = {
+    'split_xy_hz': ('split_hz', (0, 1)), 'split_z_hz': ('split_hz', (2,)),
+    'split_rp_hz': ('split_hz', (3, 4)), 'split_yaw_hz': ('split_hz', (5,)),
+    'weight_w': ('weight_angular_velocity', (0, 1, 2)),
+    'cutoff_hz': ('prediction_cutoff_hz', None), 'terminal': ('terminal_weight', None),
+    'weight_f_xy': ('weight_specific_force', (0, 1)), 'weight_pos_xy': ('weight_position', (0, 1)),
+    'weight_vel_xy': ('weight_velocity', (0, 1)),
+    'weight_acc_xy': ('weight_acceleration', (0, 1)),
+    'horizon_s': ('horizon_s', None), 'decay_s': ('prediction_decay_s', None),
+}
 
 
 def mpc_of(m, x):
     """The MPC parameters ``m`` with the candidate ``x``'s values (any group's names)."""
-    setters = {
-        'split_xy_hz': lambda v: {'split_hz': _with(m.split_hz, (0, 1), v)},
-        'split_z_hz': lambda v: {'split_hz': _with(m.split_hz, (2,), v)},
-        'split_rp_hz': lambda v: {'split_hz': _with(m.split_hz, (3, 4), v)},
-        'split_yaw_hz': lambda v: {'split_hz': _with(m.split_hz, (5,), v)},
-        'weight_w': lambda v: {'weight_angular_velocity': [v] * 3},
-        'cutoff_hz': lambda v: {'prediction_cutoff_hz': v},
-        'terminal': lambda v: {'terminal_weight': v},
-        'weight_f_xy': lambda v: {'weight_specific_force': _with(m.weight_specific_force,
-                                                                 (0, 1), v)},
-        'weight_pos_xy': lambda v: {'weight_position': _with(m.weight_position, (0, 1), v)},
-        'weight_vel_xy': lambda v: {'weight_velocity': _with(m.weight_velocity, (0, 1), v)},
-        'weight_acc_xy': lambda v: {'weight_acceleration': _with(m.weight_acceleration,
-                                                                 (0, 1), v)},
-        'horizon_s': lambda v: {'horizon_s': v},
-        'decay_s': lambda v: {'prediction_decay_s': v},
-    }
     for name, value in x.items():
-        m = m.replace(**setters[name](value))
+        field, idx = PARAMETERS[name]
+        if idx is not None:
+            arr = np.array(getattr(m, field), dtype=float)
+            arr[list(idx)] = value
+            value = arr
+        m = m.replace(**{field: value})
     return m
 
 
@@ -130,14 +125,12 @@ def draw(rng, n, box, around=None):
 def current(box):
     """The shipped values of the names of ``box``."""
     m = load_config(os.path.join(ROOT, CABINS[0])).mpc
-    values = {'split_xy_hz': m.split_hz[0], 'split_z_hz': m.split_hz[2],
-              'split_rp_hz': m.split_hz[3], 'split_yaw_hz': m.split_hz[5],
-              'weight_w': m.weight_angular_velocity[0], 'cutoff_hz': m.prediction_cutoff_hz,
-              'terminal': m.terminal_weight, 'weight_f_xy': m.weight_specific_force[0],
-              'weight_pos_xy': m.weight_position[0], 'weight_vel_xy': m.weight_velocity[0],
-              'weight_acc_xy': m.weight_acceleration[0], 'horizon_s': m.horizon_s,
-              'decay_s': m.prediction_decay_s}
-    return {k: float(values[k]) for k in box}
+    out = {}
+    for name in box:
+        field, idx = PARAMETERS[name]
+        value = getattr(m, field)
+        out[name] = float(value if idx is None else value[idx[0]])
+    return out
 
 
 def show(x):
