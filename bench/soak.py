@@ -430,27 +430,22 @@ def worst_latencies(mon, events, exclude=None, n=8, stalls=()):
     return '; '.join(out)
 
 
-def _renice(value):
-    """``renice_process(value)`` (every thread, the middleware's too); the value applied (0
-    when refused)."""
+def _applied(apply, value):
+    """``apply(value)`` (``renice_process`` or ``set_realtime_process``: every thread, the
+    middleware's too); the value applied (0 when none or refused)."""
     if not value:
         return 0
     try:
-        renice_process(value)
+        apply(value)
     except OSError:
         return 0
     return value
 
 
-def _realtime(priority):
-    """``set_realtime_process(priority)``; the priority applied (0 when none or refused)."""
-    if not priority:
-        return 0
-    try:
-        set_realtime_process(priority)
-    except OSError:
-        return 0
-    return priority
+def _control_priority(nice, realtime_priority):
+    """The control path's priority for this process: ``cpu_nice`` and ``realtime_priority``
+    as the nodes apply them; the two values applied."""
+    return _applied(renice_process, nice), _applied(set_realtime_process, realtime_priority)
 
 
 def run_soak(duration_s, rate_hz, warmup_s, event_period_s, seed, control_nice,
@@ -505,8 +500,7 @@ def run_soak(duration_s, rate_hz, warmup_s, event_period_s, seed, control_nice,
         gc.collect()
         gc.freeze()
         watch_garbage_collection(float(os.environ.get('WASHOUT_ROS_GC_LOG_MS', '1e9')))
-        reniced = _renice(control_nice)
-        realtime = _realtime(realtime_priority)
+        reniced, realtime = _control_priority(control_nice, realtime_priority)
         pids = {**{n: p.pid for n, p in graph.processes.items()}, 'fuzzer': fuzz.pid}
         spin(min(warmup_s, duration_s / 2))
         rss0 = {n: _rss_mb(p) for n, p in pids.items()}
@@ -622,12 +616,10 @@ def main(argv=None):
     ap.add_argument('--probe', action='store_true', help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.probe:
-        _renice(a.control_nice)
-        _realtime(a.realtime_priority)
+        _control_priority(a.control_nice, a.realtime_priority)
         return probe()
     if a.fuzzer:
-        _renice(a.control_nice)
-        _realtime(a.realtime_priority)
+        _control_priority(a.control_nice, a.realtime_priority)
         return fuzzer(int(a.rate_hz), a.event_period_s, a.seed)
     return run_soak(a.duration_s, a.rate_hz, a.warmup_s, a.event_period_s, a.seed,
                     a.control_nice, a.realtime_priority)
