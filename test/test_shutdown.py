@@ -17,6 +17,11 @@ times each (``WASHOUT_SHUTDOWN_REPEAT_FEW``). Nothing waits a fixed time for the
 every wait is for a condition (data seen, process exited) with a generous timeout; the only
 fixed pause is the 50 ms between the two SIGINTs, which is the stimulus, not an assumption
 about speed.
+
+A teardown that hangs in the middleware (a Fast DDS 2.14 deadlock, README *Shutdown tests*) is
+ended by the nodes' watchdog (``common.release_middleware``) with the node's exit code and a
+line on stderr; the test then passes, as the user's stop did, and reports the line as a
+warning.
 """
 
 import os
@@ -24,6 +29,7 @@ import signal
 import subprocess
 import threading
 import time
+import warnings
 
 import pytest
 import rclpy
@@ -38,6 +44,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 REPEAT = int(os.environ.get('WASHOUT_SHUTDOWN_REPEAT', '10'))
 REPEAT_FEW = int(os.environ.get('WASHOUT_SHUTDOWN_REPEAT_FEW', '2'))
 FORBIDDEN = ('Traceback', 'Fatal Python error', 'terminate called', 'Failed to publish')
+#: What common.release_middleware prints when its watchdog ends a teardown that hangs.
+WATCHDOG = 'the middleware did not finish stopping within'
 STOPS = {
     'sigint_twice_50ms': [(signal.SIGINT, 0.05), (signal.SIGINT, 0.0)],
     'sigint': [(signal.SIGINT, 0.0)],
@@ -164,6 +172,10 @@ def _check(results, expected_code=0):
         assert code == expected_code, f'{name} exited {code}:\n{output}'
         for bad in FORBIDDEN:
             assert bad not in output, f'{name} printed {bad!r}:\n{output}'
+        if WATCHDOG in output:
+            # the bounded teardown ended a middleware deadlock (common.release_middleware):
+            # the user saw a clean stop, but say so in the test report
+            warnings.warn(next(line for line in output.splitlines() if WATCHDOG in line))
 
 
 def _kill_all(procs):

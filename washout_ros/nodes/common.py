@@ -84,6 +84,7 @@ from washout_ros.core.errors import ConfigError, WashoutError
 from washout_ros.core.mpc import MpcParameters
 from washout_ros.core.platform import PlatformGeometry
 from washout_ros.core.washout import WashoutParameters
+from washout_ros.nodes.watchdog import exit_later
 
 __all__ = [
     'Spec', 'declare', 'values', 'check_specs', 'validator', 'DropCounter', 'run',
@@ -97,7 +98,7 @@ __all__ = [
     'check_params_file', 'params_file_problem', 'rcl_reason', 'watch_garbage_collection',
     'Throttle', 'prime_logging',
     'nice_spec', 'apply_nice', 'node_factory', 'realtime_spec', 'set_realtime_process',
-    'apply_realtime', 'release_executor',
+    'apply_realtime', 'release_executor', 'release_middleware', 'TEARDOWN_TIMEOUT_S',
 ]
 
 RCLError = rclpy_implementation.RCLError
@@ -1125,6 +1126,40 @@ def release_executor(executor):
         executor.shutdown()
 
 
+#: How long stopping the middleware may take before the process ends without it
+#: (:func:`release_middleware`): less than the 5 s ``sigterm_timeout`` after which ``launch``
+#: escalates to SIGTERM and SIGKILL. It normally takes milliseconds.
+TEARDOWN_TIMEOUT_S = 3.0
+
+
+def release_middleware(executor, nodes, code, prog):
+    """Shut ``executor`` down, destroy ``nodes``, shut rclpy down; bounded in time.
+
+    Call it when the nodes' own work is done (last commands sent, bags closed, summaries
+    printed): what is left is the middleware's. If that has not returned after
+    :data:`TEARDOWN_TIMEOUT_S`, the process prints one line to stderr and ends with ``code``
+    (:func:`~washout_ros.nodes.watchdog.exit_later`): Fast DDS 2.14 now and then deadlocks
+    destroying its participant while other participants leave (README, *Shutdown tests*),
+    holding the GIL, and nothing else could end the process. The node has already left the
+    ROS graph by then (``rmw_destroy_node`` publishes that before the participant goes); the
+    other participants drop the participant itself when its lease runs out.
+    """
+    sys.stdout.flush()
+    sys.stderr.flush()
+    disarm = exit_later(
+        TEARDOWN_TIMEOUT_S, code,
+        f'{prog}: the middleware did not finish stopping within {TEARDOWN_TIMEOUT_S:g} s (a '
+        'known Fast DDS 2.14 deadlock; README, Shutdown tests); exiting without it, code '
+        f'{code}')
+    try:
+        release_executor(executor)
+        for n in nodes:
+            n.destroy_node()
+        rclpy.try_shutdown()
+    finally:
+        disarm()
+
+
 def spin_until_shutdown(executor, condition=None, stop=None, context=None):
     """Spin until ``stop`` is set (:class:`ShutdownSignals`), the context shuts down, or
     ``condition()`` holds.
@@ -1187,7 +1222,7 @@ def watch_garbage_collection(threshold_ms=None):
     gc.callbacks.append(callback)
 
 
-def run(factory, args=None, specs=None, default_params=True, until=None):
+def run(factory, args=None, specs=None, default_params=True, until=None, finish=None):
     """Start the node(s) of ``factory``, spin until Ctrl-C, SIGTERM or ``until(nodes)``, clean
     up; returns the exit code.
 
@@ -1202,6 +1237,9 @@ def run(factory, args=None, specs=None, default_params=True, until=None):
     - Parameters given but not declared are warned about (:func:`report_undeclared`).
     - SIGINT (any number of times) and SIGTERM stop it cleanly (:class:`ShutdownSignals`);
       exit 0.
+    - ``finish(nodes)``, when given, runs after the spin and before the middleware stops
+      (:func:`release_middleware`): the nodes' last work. A non-zero int it returns is the
+      exit code, unless an error set one.
     """
     argv = list(sys.argv if args is None else args)
     prog = os.path.basename(argv[0]) if argv else 'node'
@@ -1238,9 +1276,12 @@ def run(factory, args=None, specs=None, default_params=True, until=None):
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        release_executor(ex)
-        for n in nodes:
-            n.destroy_node()
-        rclpy.try_shutdown()
-        stop.ignore_from_now_on()
+        try:
+            if finish is not None and nodes:
+                override = finish(nodes)
+                if code == 0 and override:
+                    code = override
+        finally:
+            release_middleware(ex, nodes, code, prog)
+            stop.ignore_from_now_on()
     return code

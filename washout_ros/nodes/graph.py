@@ -25,7 +25,6 @@ import sys
 import time
 
 import numpy as np
-import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.parameter import Parameter
@@ -44,7 +43,7 @@ from washout_ros.nodes.common import (
     make_executor,
     prime_logging,
     print_help_if_asked,
-    release_executor,
+    release_middleware,
     report_undeclared,
     ShutdownSignals,
     spin_until_shutdown,
@@ -135,10 +134,7 @@ def main(args=None):
         if len(nodes) == 4:
             nodes[3].finish()
             print(summary(nodes), flush=True)
-        release_executor(executor)
-        for n in nodes:
-            n.destroy_node()
-        rclpy.try_shutdown()
+        release_middleware(executor, nodes, code, prog)
         stop.ignore_from_now_on()
     return code
 

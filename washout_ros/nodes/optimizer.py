@@ -71,6 +71,7 @@ from washout_ros.nodes.common import (
     init_or_exit,
     params_file_problem,
     rcl_reason,
+    release_middleware,
     ShutdownSignals,
 )
 from washout_ros.nodes.launcher import early_request
@@ -535,24 +536,22 @@ def main(args=None):
         ShutdownSignals.ignore_from_now_on()
         return EXIT_ERROR
     node = None
+    code = EXIT_ERROR
     try:
         node = OptimizerNode(vars(cli))
-        return _run(node)
+        code = _run(node)
     except (BagError, WashoutError, ParameterException) as exc:
         print(f'optimizer: error: {exc}', file=sys.stderr)
-        return EXIT_ERROR
     except OSError as exc:
         print(f'optimizer: error: {exc.filename}: {exc.strerror}', file=sys.stderr)
-        return EXIT_ERROR
     except KeyboardInterrupt:
         print('optimizer: interrupted before anything was evaluated; nothing written',
               file=sys.stderr)
-        return EXIT_INTERRUPTED
+        code = EXIT_INTERRUPTED
     finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+        release_middleware(None, [] if node is None else [node], code, 'optimizer')
         ShutdownSignals.ignore_from_now_on()
+    return code
 
 
 if __name__ == '__main__':

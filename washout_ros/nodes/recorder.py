@@ -134,7 +134,7 @@ class RecorderNode(Node):
         self._bag.write(topic, msg, self.get_clock().now().nanoseconds)
         self.counts[topic] += 1
         if self._max and self.message_count >= self._max:
-            # the same path as Ctrl-C: the main loop ends and destroy_node closes the bag
+            # the same path as Ctrl-C: the main loop ends and main's finish closes the bag
             self.done = True
 
     def close(self):
@@ -165,21 +165,16 @@ class RecorderNode(Node):
 
 
 def main(args=None):
-    made = []
-
-    def factory():
-        made.append(RecorderNode())
-        return made[-1]
+    def finish(nodes):
+        # the bag is closed before the middleware stops (common.run)
+        return EXIT_NOTHING_RECORDED if nodes[0].close() is None else None
 
     try:
-        code = run(factory, args, specs(), default_params=False,
-                   until=lambda nodes: nodes[0].done)
+        return run(RecorderNode, args, specs(), default_params=False,
+                   until=lambda nodes: nodes[0].done, finish=finish)
     except ParameterException as exc:
         print(f'washout_recorder: {exc}', file=sys.stderr)
         return 2
-    if code == 0 and made and made[0].message_count == 0:
-        return EXIT_NOTHING_RECORDED
-    return code
 
 
 if __name__ == '__main__':
