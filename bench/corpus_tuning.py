@@ -84,7 +84,7 @@ def tune(params, settings, trajectories, workers):
 def rate(params, overrides, trajectory):
     config = config_from_parameters({**params, **overrides})
     res = simulate(config, *trajectory)
-    figures = constraint_values(res, trajectory[2], ['driver'], config.method)
+    figures = constraint_values(res, ['driver'], config.method)
     figures['ratio_w'] = res.fidelity['driver'].ratio_angular_velocity
     return res.fidelity['driver'].ratio_specific_force, figures
 

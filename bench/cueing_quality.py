@@ -32,9 +32,15 @@ A second table compares the two readings of step 5 at washout positions away fro
 centre (the crew heads of the SPAAG): the cabin moving about the washout point (default) and
 the platform rotating about its own centre (``pivot_mode: paper``).
 
-The tilt-rate column: for the classical filter the rate of its tilt-coordination channel; for
-the MPC, which has no separate channel, how far the platform's roll and pitch rates leave the
-vehicle's (:func:`~washout_ros.core.mpc.tilt_rate_excess`).
+The tilt-rate column (deg/s) is the tilt coordination's, for every method
+(:func:`~washout_ros.core.tuning.tilt_rate`): for the classical filter the rate of its
+tilt-coordination channel; for the MPC and the bound, which have no separate channel, the rate
+of their own roll and pitch beyond the vehicle rotation they render (the part below the
+frequency split; the classical part above it is a rotation cue, as the classical filter's
+rotational channel is). The ``excess`` column is the whole platform's, also for every method:
+how far its roll and pitch rates leave the vehicle's
+(:func:`~washout_ros.core.tuning.rotation_excess`), which also counts a rotational washout's
+return.
 
 Ends with one line of name=value pairs: ``worst_ratio_to_static`` (the master occupant, worst
 over the realistic manoeuvres, held-out included, single and SPAAG), ``max_limited_share``,
@@ -43,7 +49,9 @@ for the MPC, worst over the same cases of its MSE over the classical default's:
 ``mpc_ratio_to_classical``, ``mpc_preview_ratio_to_classical``, the worst angular-velocity MSE
 ratio to the default (``mpc_w_ratio_to_classical``), ``lane_change_mpc_corr``,
 ``mpc_max_limited_share``, ``mpc_max_tilt_rate_deg_s``, and the bound's worst ratio to
-standing still and largest limited share (``optimal_*``).
+standing still and largest limited share (``optimal_*``); last the whole platform's rotation
+beyond the vehicle's, the classical default's (``max_rotation_excess_deg_s``) and the live and
+preview MPC's (``mpc_max_rotation_excess_deg_s``).
 Run: ``python bench/cueing_quality.py`` from the package root (about four minutes).
 """
 
@@ -58,7 +66,7 @@ sys.path.insert(0, ROOT)
 
 from washout_ros.core.chain import load_config, simulate  # noqa: E402
 from washout_ros.core.scenarios import HELD_OUT, make_scenario, REALISTIC  # noqa: E402
-from washout_ros.core.tuning import tilt_rate  # noqa: E402
+from washout_ros.core.tuning import rotation_excess, tilt_rate  # noqa: E402
 from washout_ros.core.washout import WashoutParameters  # noqa: E402
 
 TUNING = ('fig6',) + REALISTIC
@@ -87,13 +95,13 @@ def variants(config):
             ('optimal', config, {'method': 'optimal'}))
 
 
-#: Methods without a separate tilt channel (their tilt rate is the excess over the vehicle's)
-_WHOLE_PLATFORM = ('mpc', 'mpc_prev', 'optimal')
+#: Methods without a separate tilt channel (:func:`~washout_ros.core.tuning.tilt_rate`)
+_NO_TILT_CHANNEL = ('mpc', 'mpc_prev', 'optimal')
 
 
 def row(res, name, mpc, angular_velocity):
     fid = res.fidelity[name]
-    tilt = tilt_rate(res, angular_velocity, 'mpc' if mpc else 'classical')
+    tilt = tilt_rate(res, 'mpc' if mpc else 'classical')
     return {'mse_f': fid.mse_specific_force, 'still_f': fid.still_mse_specific_force,
             'ratio_f': fid.ratio_specific_force, 'corr_f': fid.correlation_specific_force,
             'mse_w': fid.mse_angular_velocity, 'still_w': fid.still_mse_angular_velocity,
@@ -101,21 +109,24 @@ def row(res, name, mpc, angular_velocity):
             'delay_ms': 1e3 * fid.delay_specific_force_s,
             'false': 100 * fid.false_cue_share_specific_force,
             'limited': 100 * res.limited_share, 'usage': res.mean_actuator_usage_m,
-            'tilt_deg_s': float(np.degrees(tilt))}
+            'tilt_deg_s': float(np.degrees(tilt)),
+            'excess_deg_s': float(np.degrees(rotation_excess(res, angular_velocity)))}
 
 
 def main():
     header = (f'{"scenario":20s} {"cabin":6s} {"occupant":10s} {"method":8s} {"MSE f":>8s} '
               f'{"ratio":>6s} {"corr f":>7s} {"MSE w":>9s} {"corr w":>7s} {"delay":>7s} '
-              f'{"false":>6s} {"limit":>6s} {"usage":>7s} {"tilt":>5s} {"x bound":>7s}')
+              f'{"false":>6s} {"limit":>6s} {"usage":>7s} {"tilt":>5s} {"excess":>6s} '
+              f'{"x bound":>7s}')
     print('Perceived specific force / angular velocity, vehicle vs simulator; ratio = MSE over '
           'the platform standing still\n' + header)
     worst = {'tuning': 0.0, 'held_out': 0.0}
     worst_paper = 0.0
     max_limited = 0.0
     max_tilt = 0.0
+    max_excess = 0.0
     lane_corr = float('nan')
-    mpc = {'mpc': 0.0, 'mpc_prev': 0.0, 'w': 0.0, 'limited': 0.0, 'tilt': 0.0,
+    mpc = {'mpc': 0.0, 'mpc_prev': 0.0, 'w': 0.0, 'limited': 0.0, 'tilt': 0.0, 'excess': 0.0,
            'corr': float('nan'), 'bound': 0.0, 'bound_limited': 0.0}
     for group, names in (('tuning', TUNING), ('held_out', HELD_OUT)):
         print(f'-- {group.replace("_", "-")} --')
@@ -131,7 +142,7 @@ def main():
                           f'{first["still_f"]:8.4f} {1.0:6.3f} {0.0:7.3f} '
                           f'{first["still_w"]:9.2e} {0.0:7.3f} {"":>7s} {0.0:6.1f} {0.0:6.1f} '
                           f'{0.0:7.4f}')
-                    by_label = {label: row(res, occ.name, label in _WHOLE_PLATFORM,
+                    by_label = {label: row(res, occ.name, label in _NO_TILT_CHANNEL,
                                            s.angular_velocity) for label, res in results}
                     bound = by_label['optimal']['mse_f']
                     for label, res in results:
@@ -141,13 +152,15 @@ def main():
                               f'{r["mse_f"]:8.4f} {r["ratio_f"]:6.3f} {r["corr_f"]:7.3f} '
                               f'{r["mse_w"]:9.2e} {r["corr_w"]:7.3f} {r["delay_ms"]:7.0f} '
                               f'{r["false"]:6.1f} {r["limited"]:6.1f} {r["usage"]:7.4f} '
-                              f'{r["tilt_deg_s"]:5.1f} {r["mse_f"] / bound:7.1f}{flag}')
+                              f'{r["tilt_deg_s"]:5.1f} {r["excess_deg_s"]:6.1f} '
+                              f'{r["mse_f"] / bound:7.1f}{flag}')
                         if occ.name != master or scen == 'fig6':
                             continue
                         if label == 'default':
                             worst[group] = max(worst[group], r['ratio_f'])
                             max_limited = max(max_limited, r['limited'] / 100)
                             max_tilt = max(max_tilt, r['tilt_deg_s'])
+                            max_excess = max(max_excess, r['excess_deg_s'])
                             if scen == 'lane_change' and cabin == 'single':
                                 lane_corr = r['corr_f']
                         elif label == 'paper':
@@ -164,6 +177,7 @@ def main():
                                     mpc['corr'] = r['corr_f']
                             mpc['limited'] = max(mpc['limited'], r['limited'] / 100)
                             mpc['tilt'] = max(mpc['tilt'], r['tilt_deg_s'])
+                            mpc['excess'] = max(mpc['excess'], r['excess_deg_s'])
     pivot_table()
     print(f'worst_ratio_to_static={max(worst.values()):.3f} '
           f'heldout_worst_ratio_to_static={worst["held_out"]:.3f} '
@@ -176,7 +190,9 @@ def main():
           f'mpc_max_limited_share={mpc["limited"]:.4f} '
           f'mpc_max_tilt_rate_deg_s={mpc["tilt"]:.2f} '
           f'optimal_worst_ratio_to_static={mpc["bound"]:.3f} '
-          f'optimal_max_limited_share={mpc["bound_limited"]:.4f}')
+          f'optimal_max_limited_share={mpc["bound_limited"]:.4f} '
+          f'max_rotation_excess_deg_s={max_excess:.2f} '
+          f'mpc_max_rotation_excess_deg_s={mpc["excess"]:.2f}')
     return 0
 
 

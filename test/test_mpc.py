@@ -155,6 +155,9 @@ def test_tilt_rate_stays_within_the_threshold_of_the_vehicle_rotation():
     excess = tilt_rate_excess(out.pose_rate, w)
     assert excess.max() <= params.tilt_max_rate_rad_s.max()
     assert out.pose[-1, 4] < -0.05            # it did tilt (nose up) to render the surge
+    # its reported tilt rate is that rotation: the vehicle does not turn, so all of it
+    assert_allclose(np.abs(out.tilt_rate[:, ::-1]), excess, atol=1e-12)
+    assert np.abs(out.tilt_rate).max() > 0.5 * params.tilt_max_rate_rad_s.max()
     # the same check by hand on a rotating vehicle: inside [min(0, w), max(0, w)] +- threshold
     rate = np.array([[0, 0, 0, 0.1, 0.0, 0], [0, 0, 0, -0.02, 0.3, 0]], dtype=float)
     omega = np.array([[0.05, 0.0, 0.0], [0.05, 0.0, 0.0]])
@@ -212,6 +215,12 @@ def test_the_optimal_bound_is_below_the_mpc_and_inside_the_limits():
     excess = tilt_rate_excess(own, split[:, 3:6])
     assert excess.max() <= 1.05 * config.washout.tilt_max_rate_rad_s.max()
     assert tilt_rate_excess(bound.washout.pose_rate, args[2]).max() > excess.max()
+    # which is what it reports as its tilt rate (tuning.tilt_rate, the bench's tilt column),
+    # and so does the MPC
+    assert_allclose(np.abs(bound.washout.tilt_rate[:, ::-1]), excess, atol=1e-9)
+    own = preview.washout.pose_rate - split[:, 12:18]
+    assert_allclose(np.abs(preview.washout.tilt_rate[:, ::-1]),
+                    tilt_rate_excess(own, split[:, 3:6]), atol=1e-9)
     with pytest.raises(ConfigError, match='offline'):
         make_cueing(config, method='optimal').step(0, (0.0, 0.0, G), (0.0, 0.0, 0.0))
 

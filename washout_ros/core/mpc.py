@@ -126,7 +126,7 @@ from washout_ros.core.washout import (
 )
 
 __all__ = ['MpcParameters', 'MpcCueing', 'OptimalCueing', 'horizon_steps_s',
-           'tilt_rate_excess', 'REFERENCE_LIMITS', 'split_system']
+           'tilt_beyond', 'tilt_rate_excess', 'REFERENCE_LIMITS', 'split_system']
 
 _N_PLATFORM = 12
 _SOLVED = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
@@ -264,19 +264,24 @@ def horizon_steps_s(p):
     return np.array(fine + [(p.horizon_s - p.fine_steps * p.control_period_s) / rest] * rest)
 
 
-def tilt_rate_excess(pose_rate, angular_velocity):
-    """How far the platform's roll and pitch rates leave the vehicle's, (N, 2) rad/s >= 0.
+def tilt_beyond(rate, rendered):
+    """The signed part of the roll and pitch rates ``rate`` outside the interval between 0 and
+    the vehicle rates they render, ``rendered`` (same shape, ``(..., 2)`` or any): the rotation
+    the platform adds to tilt the occupant (or takes away), which must stay below the
+    perception threshold. Zero inside the interval: rendering the vehicle's rotation, or less
+    of it, adds no tilt."""
+    return rate - np.clip(rate, np.minimum(0.0, rendered), np.maximum(0.0, rendered))
 
-    The distance of each rate from the interval between 0 and the vehicle's rate about the
-    same axis: the rotation the platform adds (to tilt the occupant) or takes away, which must
-    stay below the perception threshold. Columns (pitch, roll), the order of the tilt limits.
+
+def tilt_rate_excess(pose_rate, angular_velocity):
+    """How far the whole platform's roll and pitch rates leave the vehicle's, (N, 2) rad/s
+    >= 0 (:func:`tilt_beyond`, columns pitch, roll: the order of the tilt limits).
+
+    Of the whole platform: for the MPC this counts the classical part's rotation above the
+    split too (its washout return leaves the vehicle's rate), as it counts the classical
+    filter's rotational channel; the MPC's own tilt is its output's ``tilt_rate``.
     """
-    out = np.empty((pose_rate.shape[0], 2))
-    for col, axis in ((0, 4), (1, 3)):
-        rate, w = pose_rate[:, axis], angular_velocity[:, axis - 3]
-        lo, hi = np.minimum(0.0, w), np.maximum(0.0, w)
-        out[:, col] = np.maximum(0.0, np.maximum(lo - rate, rate - hi))
-    return out
+    return np.abs(tilt_beyond(pose_rate[:, [4, 3]], angular_velocity[:, [1, 0]]))
 
 
 #: The reference is clipped to what a vehicle plausibly does (specific force less gravity,
@@ -849,10 +854,10 @@ class MpcCueing:
         row_out[12:15] = self._u[0:3]
         row_out[15:18] = fw
         row_out[18:21] = dw
-        row_out[21] = x[3]
-        row_out[22] = x[4]
-        row_out[23] = x[9]
-        row_out[24] = x[10]
+        # its own roll and pitch, and the tilt: their rates beyond the vehicle rotation they
+        # render (the reference below the split), what the tilt-rate bounds keep in
+        row_out[21:23] = x[3:5]
+        row_out[23:25] = tilt_beyond(x[9:11], r_now[3:5])
         self._last_stamp_ns = stamp_ns
 
     def _fallback_input(self, stamp_ns):
@@ -1021,11 +1026,13 @@ class OptimalCueing:
         out[:, 6:12] = start[k, 6:12] + u * tau
         for row in out:
             centre_from_washout_point(row, d)
+        # its own roll and pitch, and their rates beyond the vehicle rotation they render,
+        # before the classical part is added (as MpcCueing)
+        out[:, 21:23] = out[:, 3:5]
+        out[:, 23:25] = tilt_beyond(out[:, 9:11], ref_samples[:, 3:5])
         if high is not None:
             out[:, 0:12] += high
         out[:, 12:15] = u[:, 0:3]
         out[:, 15:18] = probe.specific_force_at_washout
         out[:, 18:21] = probe.angular_acceleration
-        out[:, 21:23] = out[:, 3:5]
-        out[:, 23:25] = out[:, 9:11]
         return WashoutOutput.from_block(out)

@@ -16,8 +16,9 @@ configured parameters), plus constraints.
 Constraints (hard: outside, ``penalty_infeasible * (1 + the summed relative excess)``, so that
 a swarm started outside still finds its way in):
 
-- the tilt the occupants would feel as rotation (:func:`tilt_rate`: the classical filter's
-  tilt-coordination rate, the measure ``bench/cueing_quality.py`` reports) at most
+- the tilt the occupants would feel as rotation (:func:`tilt_rate`: the rate of the tilt
+  coordination, the classical filter's channel or the MPC's own rotation beyond the vehicle's
+  it renders; the measure ``bench/cueing_quality.py`` reports) at most
   ``optimizer.max_tilt_rate_rad_s`` (default
   4 deg/s: Groen & Bles 2004 found tilts up to about 3 deg/s unnoticed; Dagdelen et al. 2009,
   the paper's ref. 16, use 5);
@@ -54,7 +55,8 @@ from washout_ros.core.fitness import _stacked, combine, reference_metrics, Washo
 from washout_ros.core.mpc import tilt_rate_excess
 
 __all__ = ['Variable', 'DEFAULT_BOUNDS', 'TUNABLE', 'variables', 'TuningFitness',
-           'constraint_values', 'evaluate_candidate', 'InProcess', 'tilt_rate']
+           'constraint_values', 'evaluate_candidate', 'InProcess', 'tilt_rate',
+           'rotation_excess']
 
 DEG = math.pi / 180.0
 
@@ -176,29 +178,38 @@ def variables(params, settings, position_box):
     return out
 
 
-def tilt_rate(result, angular_velocity, method='classical'):
+def tilt_rate(result, method='classical'):
     """The largest rate of the tilt an occupant may feel as rotation, rad/s.
 
-    The classical filter has a tilt-coordination channel: the rate of that channel's tilt
-    (the rotational channel follows the vehicle's own rotation, late, which is a rotation
-    cue, not a tilt). The MPC and the optimal cueing have no separate channel: how far the
-    platform's roll and pitch rates leave the vehicle's
-    (:func:`~washout_ros.core.mpc.tilt_rate_excess`). ``bench/cueing_quality.py`` reports the
-    same figure.
+    The tilt coordination, whatever the method: for the classical filter the rate of its
+    tilt-coordination channel (its rotational channel follows the vehicle's own rotation,
+    late, which is a rotation cue, not a tilt); for the MPC and the optimal cueing, which have
+    no separate channel, the rate of their own roll and pitch beyond the vehicle rotation they
+    render (their output's ``tilt_rate``, :func:`~washout_ros.core.mpc.tilt_beyond`; the
+    classical part above the frequency split is a rotation cue, as the classical filter's
+    rotational channel is). :func:`rotation_excess` is the whole platform's, for any method.
+    ``bench/cueing_quality.py`` reports both.
     """
     if method == 'classical':
         tilt = result.washout.tilt
         if tilt.shape[0] < 2:
             return 0.0
         return float(np.max(np.abs(np.diff(tilt, axis=0)) / np.diff(result.t)[:, None]))
+    return float(np.abs(result.washout.tilt_rate).max())
+
+
+def rotation_excess(result, angular_velocity):
+    """The largest rate by which the whole platform's roll or pitch leaves the vehicle's,
+    rad/s (:func:`~washout_ros.core.mpc.tilt_rate_excess`): the tilt plus whatever else the
+    cueing rotates that the vehicle does not (a rotational washout's return), any method."""
     return float(tilt_rate_excess(result.washout.pose_rate, angular_velocity).max())
 
 
-def constraint_values(result, angular_velocity, names, method='classical'):
+def constraint_values(result, names, method='classical'):
     """The constrained figures of one chain result: ``tilt_rate_rad_s``
     (:func:`tilt_rate`), ``limited_share``, and the largest ``false_cue_share`` of perceived
     specific force over ``names``."""
-    return {'tilt_rate_rad_s': tilt_rate(result, angular_velocity, method),
+    return {'tilt_rate_rad_s': tilt_rate(result, method),
             'limited_share': float(result.limited_share),
             'false_cue_share': float(max(result.fidelity[n].false_cue_share_specific_force
                                          for n in names))}
@@ -221,7 +232,7 @@ def evaluate_candidate(params, r, trajectory, names):
     config = config_from_parameters(params)
     res = simulate(config, stamps, f, w, r)
     return (reference_metrics(res, names, config.platform),
-            constraint_values(res, w, names, config.method))
+            constraint_values(res, names, config.method))
 
 
 class InProcess:

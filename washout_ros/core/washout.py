@@ -501,8 +501,12 @@ class WashoutOutput:
         acceleration command, m/s^2
     specific_force_at_washout : (N, 3) eq. 5 at the washout position, m/s^2
     angular_acceleration : (N, 3) estimated vehicle angular acceleration, rad/s^2
-    tilt : (N, 2) tilt-coordination part of [roll, pitch], rad
-    tilt_rate : (N, 2) its rate, rad/s
+    tilt : (N, 2) tilt-coordination part of [roll, pitch], rad (the MPC and the optimal
+        cueing, which have no separate channel: their own roll and pitch, without the
+        classical part above the frequency split)
+    tilt_rate : (N, 2) its rate, rad/s (the MPC and the optimal cueing: the rate of their own
+        roll and pitch beyond the vehicle rotation they render, :func:`~washout_ros.core.mpc.
+        tilt_beyond`, which is their tilt coordination)
     """
 
     pose: np.ndarray
