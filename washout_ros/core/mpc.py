@@ -134,6 +134,13 @@ _SOLVED = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURA
 _MAX_ITER_PRIMAL_RESIDUAL = 1e-3
 #: OSQP meets constraints to its tolerance (1e-3): the tilt-rate bounds keep this in reserve
 _TILT_RATE_RESERVE_RAD_S = 2e-3
+#: OSQP's Ruiz equilibration passes (its default 10). The QP is written in physical units of
+#: similar size, and equilibrating it made the warm-started solves slower where the reference
+#: changes fast: over 60 s at 100 Hz (``bench/mpc_step.py``'s path, iterations per solve
+#: p99 / max) with 10 passes slalom_rough 190 / 300, double_lane_change 170 / 560,
+#: motorway_rough 130 / 230, lane_change 60 / 100; with none 40 / 80, 40 / 60, 40 / 70,
+#: 20 / 60, and the same perceived error to 0.2 % (OSQP's tolerance).
+_OSQP_SCALING = 0
 
 
 def _vec(*values):
@@ -564,6 +571,7 @@ class _CueingQP:
         self.solver.setup(self.P, self.q, self.A, self.lower, self.upper, verbose=False,
                           warm_starting=True, polishing=False, eps_abs=eps, eps_rel=eps,
                           max_iter=p.max_iter, adaptive_rho=True, check_termination=10,
+                          scaling=_OSQP_SCALING,
                           **({'time_limit': time_limit} if time_limit else {}))
         self.jac_values = None
 
