@@ -227,18 +227,13 @@ def test_missing_bag_is_one_line(tmp_path):
 
 def test_a_sqlite3_bag_replays_and_tunes_like_its_mcap(bags, tmp_path):
     # Humble's and Iron's default storage: the same messages, written by rosbags into a
-    # sqlite3 bag, give the same replay and the same optimum as the MCAP bag
-    from rosbags.rosbag2 import Reader, StoragePlugin, Writer
-    from rosbags.typesys import get_typestore, Stores
+    # sqlite3 bag (the copy bench/replay_speed.py makes), give the same replay and the same
+    # optimum as the MCAP bag
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..', 'bench'))
+    from replay_speed import copy_to_sqlite3
 
-    typestore = get_typestore(Stores.ROS2_JAZZY)
     sqlite = tmp_path / 'lane_change_sqlite3'
-    with Reader(bags[1]) as reader, Writer(sqlite, version=9,
-                                           storage_plugin=StoragePlugin.SQLITE3) as writer:
-        out = {c.id: writer.add_connection(c.topic, c.msgtype, typestore=typestore)
-               for c in reader.connections}
-        for c, t, raw in reader.messages():
-            writer.write(out[c.id], t, raw)
+    copy_to_sqlite3(bags[1], sqlite)
     assert list(sqlite.glob('*.db3')) and not list(sqlite.glob('*.mcap'))
     metrics = []
     for name, path in (('mcap', bags[1]), ('sqlite3', str(sqlite))):
