@@ -20,6 +20,9 @@ ratios (to look at, not to choose by). Run: ``python bench/tune_mpc.py [--candid
 [--workers 2] [--group split|weights] [--around]`` (about a minute per 6 candidates on 2
 cores); ``--around``
 searches within a factor of 1.5 of the shipped values (the second, local stage).
+``--sweep NAME V1 V2 ...`` instead runs the shipped values with one candidate name (a key of
+``PARAMETERS``) set to each value, on both sets, and prints every case's ratios: how one
+weight trades specific force against angular velocity.
 """
 
 import argparse
@@ -137,6 +140,26 @@ def show(x):
     return ' '.join(f'{k}={v:.3g}' for k, v in x.items())
 
 
+def sweep(name, values, workers):
+    """One parameter through ``values``, the rest as shipped: the specific-force and
+    angular-velocity MSE ratios to the classical default per case, both sets."""
+    if name not in PARAMETERS:
+        raise SystemExit(f'--sweep: unknown name {name!r}; one of {", ".join(PARAMETERS)}')
+    xs = [{name: v} for v in values]
+    with multiprocessing.Pool(workers) as pool:
+        tuning = pool.map(evaluate, [(x, TUNING) for x in xs], chunksize=1)
+        held = pool.map(evaluate, [(x, HELD_OUT) for x in xs], chunksize=1)
+    print('cases: ' + ', '.join(f'{s}/{os.path.basename(c)[:5]}'
+                                for s, c in _cases(TUNING + HELD_OUT)))
+    for x, a, b in zip(xs, tuning, held):
+        r = np.array(a + b)
+        print(f'{show(x)}: worst_f={r[:, 0].max():.3f} worst_w={r[:, 1].max():.3f} '
+              f'limited={r[:, 2].max():.4f}')
+        print('  f ratios ' + ' '.join(f'{v:.2f}' for v in r[:, 0]))
+        print('  w ratios ' + ' '.join(f'{v:.2f}' for v in r[:, 1]))
+    return 0
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--candidates', type=int, default=48)
@@ -146,7 +169,13 @@ def main(argv=None):
                     help='draw within a factor of 1.5 of the shipped values (a local search)')
     ap.add_argument('--group', choices=sorted(GROUPS), default='split',
                     help='which parameters to search (default: split)')
+    ap.add_argument('--sweep', nargs='+', metavar=('NAME', 'VALUE'),
+                    help='instead of a search: the shipped values with the candidate name NAME '
+                         'set to each VALUE in turn, on the tuning and the held-out set '
+                         '(e.g. --sweep weight_w 9.9 30 100)')
     args = ap.parse_args(argv)
+    if args.sweep:
+        return sweep(args.sweep[0], [float(v) for v in args.sweep[1:]], args.workers)
     box = GROUPS[args.group]
     xs = [current(box)] + draw(np.random.default_rng(args.seed), args.candidates, box,
                                current(box) if args.around else None)
