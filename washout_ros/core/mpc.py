@@ -80,8 +80,9 @@ present value held over the horizon; the bound, :class:`OptimalCueing`, knows it
 rates are not under the tilt-rate bounds, which keep the MPC's own rotation below the
 threshold: the classical part's rotation is the vehicle's, high-passed (held over the
 horizon, the road noise in it shook the bounds: rough slalom 0.66 -> 0.80 of the default's
-MSE, tilt 5.6 -> 9.3 deg/s). ``rate_margin`` keeps actuator speed in reserve for its rates,
-and the limiter after the method catches the rest (its share is reported).
+MSE, the whole platform's rotation beyond the vehicle's 5.6 -> 9.3 deg/s). ``rate_margin``
+keeps actuator speed in reserve for its rates, and the limiter after the method catches the
+rest (its share is reported).
 
 Time
 ----
