@@ -350,14 +350,20 @@ def renice_process(value):
 def apply_nice(node):
     """:func:`renice_process` by ``cpu_nice`` for a node that runs alone in its process (its
     ``main``)."""
-    value = node.get_parameter('cpu_nice').value
+    return _apply_to_process(node, 'cpu_nice', renice_process,
+                             'running at the ordinary priority')
+
+
+def _apply_to_process(node, name, apply, otherwise):
+    """``apply(value)`` of the node's parameter ``name`` when it is set; the value applied,
+    0 when unset or refused (then a warning: ``name value refused (reason); otherwise``)."""
+    value = node.get_parameter(name).value
     if not value:
         return 0
     try:
-        renice_process(value)
+        apply(value)
     except OSError as exc:
-        node.get_logger().warning(f'cpu_nice {value} refused ({exc.strerror}); running at the '
-                                  'ordinary priority')
+        node.get_logger().warning(f'{name} {value} refused ({exc.strerror}); {otherwise}')
         return 0
     return value
 
@@ -388,18 +394,13 @@ def apply_realtime(node):
     runs alone in its process (its ``main``); the priority applied (0 when none or refused)."""
     if not node.has_parameter('realtime_priority'):
         return 0
-    value = node.get_parameter('realtime_priority').value
-    if not value:
-        return 0
-    try:
-        set_realtime_process(value)
-    except OSError as exc:
-        node.get_logger().warning(
-            f'realtime_priority {value} refused ({exc.strerror}); running under the ordinary '
-            'scheduler. Give the user an rtprio limit (for example "@realtime - rtprio 99" in '
-            '/etc/security/limits.conf and the user in group realtime) or CAP_SYS_NICE')
-        return 0
-    node.get_logger().info(f'running under SCHED_FIFO at priority {value}')
+    value = _apply_to_process(
+        node, 'realtime_priority', set_realtime_process,
+        'running under the ordinary scheduler. Give the user an rtprio limit (for example '
+        '"@realtime - rtprio 99" in /etc/security/limits.conf and the user in group realtime) '
+        'or CAP_SYS_NICE')
+    if value:
+        node.get_logger().info(f'running under SCHED_FIFO at priority {value}')
     return value
 
 
