@@ -43,7 +43,7 @@ from washout_ros.core import config as cfg  # noqa: E402
 from washout_ros.core.perception import Perception  # noqa: E402
 from washout_ros.core.platform import forward_kinematics, limit_run, PoseLimiter  # noqa: E402
 from washout_ros.core.scenarios import make_scenario  # noqa: E402
-from washout_ros.core.washout import _INDEX0, washout_kernel, WashoutFilter  # noqa: E402
+from washout_ros.core.washout import _INDEX0, N_OUT, washout_kernel, WashoutFilter  # noqa: E402
 
 
 def _median_us(fn, n_samples, runs):
@@ -150,17 +150,15 @@ def main(argv=None):
     for k in range(3):
         filt.step(stamps[k], f_rows[k], w_rows[k])
     f1, w1 = np.array([f_rows[3]]), np.array([w_rows[3]])
-    out = np.empty((1, 23))
-    kernel_args = (*filt._step_designs, _INDEX0, filt._step_dt, f1, w1, filt._r,
-                   filt._r - filt._centre, filt._limits, filt._soft, filt._inertial,
-                   filt._states, True, out)
+    out = np.empty((1, 1, N_OUT))
+    kernel_args = (filt._step_banks, _INDEX0, filt._step_dt, f1, w1, filt._copies(),
+                   filt._inertial, filt._state, True, out)
     m = 20000
     parts = {
         'washout_kernel call': lambda: washout_kernel(*kernel_args),
         'np.all(np.isfinite(x)) (called twice)': lambda: np.all(np.isfinite(f1)),
         'np.asarray(tuple).reshape(1, 3) (twice)': lambda: np.asarray(f_rows[3],
                                                                       dtype=float).reshape(1, 3),
-        'offset r - centre (per call)': lambda: filt._r - filt._centre,
         'limit_run call (PoseLimiter.step)': lambda: limit_run(
             geometry._joints, geometry._limits, np.zeros((1, 6)), np.full(1, 1e-3),
             np.concatenate([np.zeros(6), geometry.neutral_lengths_m])),

@@ -104,7 +104,7 @@ import numpy as np
 from washout_ros.core import config as cfg
 from washout_ros.core.chain import simulate
 from washout_ros.core.errors import ConfigError, InputError
-from washout_ros.core.lti import ContinuousSystem, DiscretizationCache, ss_run
+from washout_ros.core.lti import DiscretizationCache
 from washout_ros.core.perception import simulator_head_motion_system
 from washout_ros.core.platform import (
     _fill_rotation,
@@ -114,17 +114,18 @@ from washout_ros.core.platform import (
     limit_cut,
     limit_passes,
 )
-from washout_ros.core.transfer import transfer_matrices
 from washout_ros.core.vestibular import VestibularModel
 from washout_ros.core.washout import (
-    attitude_system,
     block_intervals,
     check_signals,
-    rotate_zyx,
-    settled_rates,
-    soft_limit,
-    tilt_update,
-    translation_system,
+    N_OUT,
+    parameter_table,
+    washout_banks,
+    washout_copies,
+    washout_initial_state,
+    washout_scratch,
+    washout_steady,
+    washout_step,
 )
 
 __all__ = ['FitnessSettings', 'fitness_settings', 'load_fitness_settings', 'WashoutFitness',
@@ -133,12 +134,9 @@ __all__ = ['FitnessSettings', 'fitness_settings', 'load_fitness_settings', 'Wash
 MODES = ('single', 'multi')
 AGGREGATES = ('sum', 'worst')
 
-# Rows of the linear washout outputs kept per sample: the translational channel's
-# displacement x, y, z (gravity_mode 'paper') or its input, the transferred specific force
-# (``'reid_nahon'``); the attitude channel's low-passed specific force x, y and high-pass angles
-# roll, pitch, yaw (outputs 0-4 of ``washout.attitude_system``).
-_LIN_ROWS = ('x', 'y', 'z', 'lp_x', 'lp_y', 'roll', 'pitch', 'yaw')
-# Per head metrics returned by the kernel: mse_f, mse_w, corr_f.
+# Metrics the kernel returns per particle: usage, 12 margins, tilt rate, limited share; then per
+# head mse_f, mse_w, corr_f.
+_N_FIXED = 15
 _N_HEAD = 3
 
 
@@ -424,53 +422,39 @@ def _block_ss(b, u, x):
 
 # error_model='numpy': no zero-division checks in the hot loop (every interval is > 0 here).
 @numba.njit(cache=True, error_model='numpy')
-def _particles(X, centre, wo, tb, dt_s, joints, limits, neutral, hb, heads, h_ss, vb, oto_ss,
-               veh_f, veh_w, veh_stats, weights_dt, angular, out):
-    """Metrics of washout positions ``X`` (P, 3) on one trajectory, in lockstep; ``out``
-    (P, 13 + 3 H) receives them.
+def _particles(wb, f, w, index, dt_s, t_s, joints, limits, neutral, hb, heads, h_ss, vb,
+               oto_ss, veh_f, veh_w, veh_stats, weights_dt, angular, out):
+    """Metrics of P copies of the chain on one trajectory, in lockstep; ``out``
+    (P, 15 + 3 H) receives them.
 
-    One pass over the samples, nothing stored per sample. The washout's part is ``wo`` =
-    ``(lin, tilt_limits, inertial, pivot_shift, t_init, soft, trans_ss, rotated)`` and ``tb``.
-    ``lin`` (N, 8, 4): per sample the eight linear washout outputs (``_LIN_ROWS``) at ``r = 0``
-    and per unit of ``r_x, r_y, r_z``: rows 0-2 the displacement (``gravity_mode 'paper'``, no
-    translational soft limits) or the transferred specific force (``inertial``: the channel
-    runs per particle, under ``'reid_nahon'`` or soft limits), rows 3-7 the attitude channel's
-    low-passed specific force x, y and high-pass angles. ``tilt_limits``: the filter's gravity,
-    tilt max angle, rate and acceleration (``WashoutFilter._limits``). ``pivot_shift``: the
-    cabin moves about the washout point (``pivot_mode 'washout_point'``). ``tb``: the
-    translational channel's block system (displacement outputs), run per particle when
-    ``inertial``, from the steady state ``trans_ss @ soft(t_init[:, 0] + t_init[:, 1:] @ r)``
-    of its first input, as ``WashoutFilter._initialise``. ``soft``: the washout's soft input
-    limits (``washout.soft_limit``; translation, then rotation, which ``lin`` already carries).
-    ``rotated``: the input is taken in the cabin's attitude (``'reid_nahon'``).
-
-    Per sample, first per particle (scalar): the attitude from ``lin`` and
-    ``washout.tilt_update`` (per-particle tilt and tilt rate), its rotation and, when
-    ``inertial``, the translational input ``soft(washout.rotate_zyx(attitude, f_w) - g e_z)``;
-    then
-    the translational channel for all particles at once (vectorised over particles); then per
-    particle the motion-reference-point shift of ``washout.washout_kernel`` and the steps of
-    ``platform.limit_run``. The sines and cosines of the commanded angles serve the shift, the
-    kinematics and (when the limits did not cut) the head motion. Then for all particles at
-    once: the simulator head motion of ``perception.head_motion_kernel`` (``hb``: its block
-    system), each head's vestibular model (``vb``) and the metrics.
+    One pass over the samples, nothing stored per sample. ``wb`` = ``(banks, copies,
+    inertial, state)``: the washout of every copy, its own washout position and parameters
+    (:func:`~washout_ros.core.washout.washout_step`, the filter's own kernel, from the state
+    :func:`~washout_ros.core.washout.washout_initial_state` gives). Per sample: the washout
+    step of all copies; per copy the steps of ``platform.limit_run`` (with the rotation of the
+    commanded angles, whose sines and cosines also serve the head motion when the limits did
+    not cut); then for all copies at once the simulator head motion of
+    ``perception.head_motion_kernel`` (``hb``: its block system), each head's vestibular model
+    (``vb``) and the metrics.
 
     ``out``: usage (mean sum |l - l_neutral| of the limited lengths), 12 worst normalised length
-    margins of the commanded poses (min side legs 1-6, max side legs 1-6), then per head mse_f,
-    mse_w, corr_f. Without ``angular``, ``hb`` and ``vb`` hold only the specific-force blocks
-    and mse_w is NaN.
+    margins of the commanded poses (min side legs 1-6, max side legs 1-6), the largest rate of
+    the tilt coordination (``tuning.tilt_rate``: its change between samples over ``t_s``'s
+    intervals), the share of samples the limits cut, then per head mse_f, mse_w, corr_f.
+    Without ``angular``, ``hb`` and ``vb`` hold only the specific-force blocks and mse_w is
+    NaN.
     """
-    lin, tilt_limits, inertial, pivot_shift, t_init, soft, trans_ss, rotated = wo
-    gravity = tilt_limits[0]
-    tilt_max, tilt_rate_max, tilt_acc_max = tilt_limits[1:3], tilt_limits[3:5], tilt_limits[5:7]
-    n_p = X.shape[0]
-    n = lin.shape[0]
+    banks, copies, inertial, wstate = wb
+    gravity = copies[2][0, 0]
+    n_p = copies[0].shape[0]
+    n = f.shape[0]
     n_heads = heads.shape[0]
     h0, lmin, lmax, rmax = limits[0], limits[1], limits[2], limits[3]
     half = 0.5 * (lmax - lmin)
+    wscratch = washout_scratch(n_p)
+    cs = wscratch[-1]
+    o = np.empty((n_p, N_OUT))
     # per particle, across samples
-    tilts = np.zeros((n_p, 2))
-    tilt_rates = np.zeros((n_p, 2))
     states = np.empty((n_p, 12))
     for k in range(n_p):
         for j in range(6):
@@ -479,24 +463,10 @@ def _particles(X, centre, wo, tb, dt_s, joints, limits, neutral, hb, heads, h_ss
     lo = np.full((n_p, 6), np.inf)
     hi = np.full((n_p, 6), -np.inf)
     usage = np.zeros(n_p)
-    # the washout point's offset from the platform centre (motion reference point; none when
-    # the platform rotates about its own centre, pivot_mode 'paper')
-    offsets = np.zeros((n_p, 3))
-    shifted = np.zeros(n_p, dtype=np.bool_)
-    if pivot_shift:
-        for q in range(n_p):
-            for i in range(3):
-                offsets[q, i] = X[q, i] - centre[i]
-                shifted[q] = shifted[q] or offsets[q, i] != 0.0
-    # translational channel, particles last: input, displacement, block states
-    u_t = np.empty((3, n_p))
-    y_t = np.empty((3, n_p))
-    xs_t = np.empty((tb[0].shape[0], 3, n_p))
-    ups_t = np.zeros((tb[0].shape[0], n_p))
-    x_t = np.empty(trans_ss.shape[0])
-    u0 = np.empty(3)
+    tilt_prev = np.zeros((n_p, 2))
+    tilt_peak = np.zeros(n_p)
+    cut = np.zeros(n_p)
     # scratch of the scalar part
-    y8 = np.empty(8)
     state = np.empty(12)
     cmd = np.empty(6)
     rot = np.empty((3, 3))
@@ -505,12 +475,10 @@ def _particles(X, centre, wo, tb, dt_s, joints, limits, neutral, hb, heads, h_ss
     lengths = np.empty(6)
     work = np.empty((7, 6))
     row = np.empty(22)
-    # per sample, particles last: head-motion inputs and outputs, commanded angles, rotations,
-    # roll/pitch trig
+    # per sample, particles last: head-motion inputs and outputs, rotations, roll/pitch trig
     m_h = 3 * n_heads + 6
     u_h = np.empty((m_h, n_p))
     y_h = np.empty((m_h, n_p))
-    angles = np.empty((3, n_p))
     rots = np.empty((9, n_p))
     trig = np.empty((4, n_p))
     xs_h = np.empty((hb[0].shape[0], 3, n_p))
@@ -534,59 +502,21 @@ def _particles(X, centre, wo, tb, dt_s, joints, limits, neutral, hb, heads, h_ss
     sum_bb = np.zeros((n_heads, n_p))
     for k in range(n):
         dtk = dt_s[k]
-        # the attitude (washout_kernel's order: attitude channel, tilt, then translation)
+        washout_step(banks, index[k], dtk, f, w, k, copies, inertial, wstate, wscratch, k > 0,
+                     o)
+        inv_span = 1.0 / (t_s[k] - t_s[k - 1]) if k > 0 else 0.0
         for q in range(n_p):
-            r0, r1, r2 = X[q, 0], X[q, 1], X[q, 2]
-            for j in range(8):
-                y8[j] = lin[k, j, 0] + lin[k, j, 1] * r0 + lin[k, j, 2] * r1 + lin[k, j, 3] * r2
-            tilt_update(y8[3], y8[4], gravity, tilt_max, tilt_rate_max, tilt_acc_max,
-                        dtk if k > 0 else 0.0, tilts[q], tilt_rates[q])
-            roll = y8[5] + tilts[q, 0]
-            pitch = y8[6] + tilts[q, 1]
-            yaw = y8[7]
-            angles[0, q], angles[1, q], angles[2, q] = roll, pitch, yaw
-            cr, sr = math.cos(roll), math.sin(roll)
-            cp, sp = math.cos(pitch), math.sin(pitch)
-            cy, sy = math.cos(yaw), math.sin(yaw)
+            for i in range(6):
+                cmd[i] = o[q, i]
+            # the tilt coordination's rate, as tuning.tilt_rate reads it off the output
+            for i in range(2):
+                tilt_peak[q] = max(tilt_peak[q], abs(o[q, 21 + i] - tilt_prev[q, i]) * inv_span)
+            tilt_prev[q, 0], tilt_prev[q, 1] = o[q, 21], o[q, 22]
+            # the commanded attitude's cosines and sines, from the washout step
+            cr, sr, cp, sp, cy, sy = (cs[q, 0], cs[q, 1], cs[q, 2], cs[q, 3], cs[q, 4],
+                                      cs[q, 5])
             _fill_rotation(cr, sr, cp, sp, cy, sy, rot)
-            for i in range(3):
-                for j in range(3):
-                    rots[3 * i + j, q] = rot[i, j]
             trig[0, q], trig[1, q], trig[2, q], trig[3, q] = cr, sr, cp, sp
-            if inertial:
-                # Reid & Nahon: the transferred specific force (y8[0:3]) in the cabin's
-                # attitude, less gravity (or, in the paper's form with soft limits, itself),
-                # through the soft limits
-                if rotated:
-                    a0, a1, a2 = rotate_zyx(roll, pitch, yaw, y8)
-                else:
-                    a0, a1, a2 = y8[0], y8[1], y8[2]
-                u_t[0, q] = soft_limit(a0, soft[0])
-                u_t[1, q] = soft_limit(a1, soft[1])
-                u_t[2, q] = soft_limit(a2 - gravity, soft[2])
-                if k == 0:
-                    # at the steady state of the first (level-cabin) input
-                    for i in range(3):
-                        u0[i] = soft_limit(t_init[i, 0] + t_init[i, 1] * r0
-                                           + t_init[i, 2] * r1 + t_init[i, 3] * r2, soft[i])
-                    for i in range(trans_ss.shape[0]):
-                        x_t[i] = (trans_ss[i, 0] * u0[0] + trans_ss[i, 1] * u0[1]
-                                  + trans_ss[i, 2] * u0[2])
-                    _bank_state(tb, x_t, xs_t, q)
-            else:
-                y_t[0, q], y_t[1, q], y_t[2, q] = y8[0], y8[1], y8[2]
-        if inertial:
-            _bank_step(tb, tb[8][k], u_t, xs_t, ups_t, k > 0, y_t)
-        for q in range(n_p):
-            for i in range(3):
-                for j in range(3):
-                    rot[i, j] = rots[3 * i + j, q]
-                cmd[3 + i] = angles[i, q]
-            for i in range(3):
-                cmd[i] = y_t[i, q]
-                if shifted[q]:
-                    cmd[i] -= (rot[i, 0] * offsets[q, 0] + rot[i, 1] * offsets[q, 1]
-                               + rot[i, 2] * offsets[q, 2]) - offsets[q, i]
             # platform.limit_run's steps, with the rotation already at hand (inputs are
             # finite and intervals positive by construction)
             for j in range(12):
@@ -596,15 +526,17 @@ def _particles(X, centre, wo, tb, dt_s, joints, limits, neutral, hb, heads, h_ss
                 limit_accept(cmd, lengths, state, row)
             else:
                 limit_cut(joints, limits, cmd, dtk, state, rot, arm, vec, lengths, work, row)
+                if row[18] < 1.0 or row[19] < 1.0 or row[20] < 1.0:
+                    cut[q] += 1.0
                 # the head moves with the limited pose, not the commanded one
                 cr, sr = math.cos(row[3]), math.sin(row[3])
                 cp, sp = math.cos(row[4]), math.sin(row[4])
                 cy, sy = math.cos(row[5]), math.sin(row[5])
                 _fill_rotation(cr, sr, cp, sp, cy, sy, rot)
-                for i in range(3):
-                    for j in range(3):
-                        rots[3 * i + j, q] = rot[i, j]
                 trig[0, q], trig[1, q], trig[2, q], trig[3, q] = cr, sr, cp, sp
+            for i in range(3):
+                for j in range(3):
+                    rots[3 * i + j, q] = rot[i, j]
             for j in range(12):
                 states[q, j] = state[j]
             for j in range(6):
@@ -679,29 +611,41 @@ def _particles(X, centre, wo, tb, dt_s, joints, limits, neutral, hb, heads, h_ss
         for j in range(6):
             out[q, 1 + j] = (lo[q, j] - lmin) / half
             out[q, 7 + j] = (lmax - hi[q, j]) / half
+        out[q, 13] = tilt_peak[q]
+        out[q, 14] = cut[q] / n
         for h in range(n_heads):
             var_b = sum_bb[h, q]
             for i in range(3):
                 var_b -= sum_b[h, i, q] * sum_b[h, i, q] / n
             den = math.sqrt(veh_stats[h, 3] * max(var_b, 0.0))
-            o = 13 + _N_HEAD * h
-            out[q, o] = sq_f[h, q]
-            out[q, o + 1] = sq_w[h, q] if angular else np.nan
-            out[q, o + 2] = cov[h, q] / den if den > 1e-300 else 0.0
+            o_h = _N_FIXED + _N_HEAD * h
+            out[q, o_h] = sq_f[h, q]
+            out[q, o_h + 1] = sq_w[h, q] if angular else np.nan
+            out[q, o_h + 2] = cov[h, q] / den if den > 1e-300 else 0.0
+
+
+@numba.njit(cache=True, inline='always')
+def _chunk_bank(b, c):
+    return (b[0][c].copy(), b[1][c].copy(), b[2][c].copy(), b[3][c].copy(), b[4][c].copy(),
+            b[5].copy(), b[6].copy())
 
 
 @numba.njit(cache=True, parallel=True)
-def _swarm(n_chunks, X, centre, wo, tb, dt_s, joints, limits, neutral, hb, heads, h_ss, vb,
-           oto_ss, veh_f, veh_w, veh_stats, weights_dt, angular, out):
-    # one lockstep chunk of particles per thread (n_chunks: the thread count)
-    n_chunks = max(1, min(X.shape[0], n_chunks))
-    size = (X.shape[0] + n_chunks - 1) // n_chunks
-    for c in numba.prange(n_chunks):
-        a = c * size
-        b = min(X.shape[0], a + size)
-        if a < b:
-            _particles(X[a:b], centre, wo, tb, dt_s, joints, limits, neutral, hb, heads, h_ss,
-                       vb, oto_ss, veh_f, veh_w, veh_stats, weights_dt, angular, out[a:b])
+def _swarm(deriv, att, trans, copies, inertial, wstate, f, w, index, dt_s, t_s, joints, limits,
+           neutral, hb, heads, h_ss, vb, oto_ss, veh_f, veh_w, veh_stats, weights_dt, angular,
+           out):
+    # One lockstep chunk of particles per thread: every per-particle array has the chunk as
+    # its leading axis (WashoutFitness.raw_metrics). Each thread copies its chunk: views of
+    # the shared arrays would make the threads contend for their reference counts.
+    for c in numba.prange(out.shape[0]):
+        wb = ((_chunk_bank(deriv, c), _chunk_bank(att, c), _chunk_bank(trans, c)),
+              (copies[0][c].copy(), copies[1][c].copy(), copies[2][c].copy(),
+               copies[3][c].copy()), inertial,
+              (wstate[0][c].copy(), wstate[1][c].copy(), wstate[2][c].copy(),
+               wstate[3][c].copy(), wstate[4][c].copy(), wstate[5][c].copy(),
+               wstate[6][c].copy(), wstate[7][c].copy()))
+        _particles(wb, f, w, index, dt_s, t_s, joints, limits, neutral, hb, heads, h_ss, vb,
+                   oto_ss, veh_f, veh_w, veh_stats, weights_dt, angular, out[c])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -784,6 +728,20 @@ def _steady_map(system):
     return np.linalg.solve(system.A, -system.B)
 
 
+def _split(a, chunks, size, axis):
+    """``a``'s particles (along its first or last ``axis``, 0 or -1) in ``chunks`` contiguous
+    chunks of ``size``, the chunk a new leading axis; the last chunk is padded with copies of
+    the last particle."""
+    a = np.asarray(a)
+    pad = chunks * size - a.shape[axis]
+    if pad:
+        last = a[-1:] if axis == 0 else a[..., -1:]
+        a = np.concatenate([a, np.repeat(last, pad, axis=axis)], axis=axis)
+    if axis == 0:
+        return np.ascontiguousarray(a.reshape((chunks, size) + a.shape[1:]))
+    return np.ascontiguousarray(np.moveaxis(a.reshape(a.shape[:-1] + (chunks, size)), -2, 0))
+
+
 @dataclass
 class _Trajectory:
     stamps: np.ndarray
@@ -792,6 +750,8 @@ class _Trajectory:
     reference: object                 # SimulationResult at the common washout position
     arrays: tuple = field(default=())
     common: dict = field(default_factory=dict)
+    keys: np.ndarray = None           # the distinct sample intervals, ns
+    banks: tuple = None               # the washout's banks at the configured parameters
 
 
 def reference_metrics(result, names, geometry):
@@ -988,24 +948,9 @@ class WashoutFitness:
         c = self.config
         p = c.washout
         self._angular = self.settings.angular_weight > 0.0
-        # the washout's own two systems and their discretisation (as WashoutFilter._build)
-        self._att_system = attitude_system(p)
-        self._att_cache = DiscretizationCache(self._att_system)
-        self._trans_system = translation_system(p)
-        self._trans_cache = DiscretizationCache(self._trans_system)
-        # its displacement outputs as single-input blocks, for the per-particle channel
-        t = self._trans_system
-        self._trans_disp = ContinuousSystem(t.A, t.B, t.C[:3], t.D[:3], t.method)
-        self._trans_ss = _steady_map(t)
-        # the translational channel runs per particle where its input is not linear in r_w:
-        # in the cabin's attitude (reid_nahon) or through soft limits
-        self._rotated = p.gravity_mode == 'reid_nahon'
-        self._inertial = self._rotated or bool(np.any(p.translation_limit > 0.0))
-        self._soft = np.ascontiguousarray(np.concatenate([p.translation_limit,
-                                                          p.rotation_limit]), dtype=float)
-        self._tilt_limits = np.ascontiguousarray(np.concatenate(
-            [[p.gravity_m_s2], p.tilt_max_angle_rad, p.tilt_max_rate_rad_s,
-             p.tilt_max_acceleration_rad_s2]), dtype=float)
+        # the washout's own design at the configured parameters (WashoutFilter._build's)
+        self._base_table = parameter_table(p)
+        self._base_steady = washout_steady(p, self._base_table)
         self._heads = np.ascontiguousarray([c.occupant(nm).head_position_m
                                             for nm in self.names])
         self._head_system = simulator_head_motion_system(len(self.names),
@@ -1037,55 +982,9 @@ class WashoutFitness:
                                reference_metrics(ref, self.names, self.config.platform))
         dt_ns = block_intervals(stamps, None)
         dt_s = dt_ns * 1e-9
-        # Linear washout responses at r = 0 and per unit of r (eq. 5 and eqs. 1-4 are linear):
-        # the attitude channel's, and the translational input (reid_nahon, rotated per
-        # particle in the kernel) or the translational channel's displacement (paper). The
-        # states start as WashoutFilter._initialise: at the steady state of the first sample,
-        # transferred with no angular acceleration; the tilt low-pass at rest, the roll and
-        # pitch high-passes too (washout.settled_rates).
-        n = stamps.size
-        g = p.gravity_m_s2
-        m = transfer_matrices(w, ref.washout.angular_acceleration)
-        m_init = transfer_matrices(w[:1], np.zeros((1, 3)))[0]
-        # the translational input of the first sample, at r = 0 and per unit of r
-        t_in = np.empty((3, 4))
-        t_in[:, 0] = f[0] - [0.0, 0.0, g]
-        t_in[:, 1:] = m_init
-        t_init = self._trans_ss @ t_in
-        lin = np.empty((n, len(_LIN_ROWS), 4))
-        att = self._att_system
-        phi, pp, qq, index = self._att_cache.stacks(dt_ns)
-        # the rotational input through its soft limits (it does not depend on r)
-        w_soft = np.array([[soft_limit(float(v), float(lim)) for v, lim in
-                            zip(row, self._soft[3:])] for row in w]) if np.any(
-            self._soft[3:] > 0.0) else w
-        for col in range(4):
-            if col == 0:
-                u = np.column_stack([f[:, :2], w_soft])
-                u_init = np.concatenate([f[0, :2], settled_rates(w_soft[0])])
-            else:
-                u = np.column_stack([m[:, :2, col - 1], np.zeros((n, 3))])
-                u_init = np.concatenate([m_init[:2, col - 1], np.zeros(3)])
-            x = att.steady_state(u_init)
-            x[:4] = 0.0   # the two tilt low-pass blocks come first
-            y = ss_run(phi, pp, qq, att.C, att.D, index, np.ascontiguousarray(u), x,
-                       np.zeros(5), False)
-            lin[:, 3:, col] = y[:, :5]
-        if self._inertial:
-            lin[:, :3, 0] = f
-            lin[:, :3, 1:] = m
-        else:
-            trans = self._trans_system
-            phi, pp, qq, index = self._trans_cache.stacks(dt_ns)
-            for col in range(4):
-                u = f - [0.0, 0.0, g] if col == 0 else m[:, :, col - 1]
-                y = ss_run(phi, pp, qq, trans.C, trans.D, index, np.ascontiguousarray(u),
-                           t_init[:, col].copy(), np.zeros(3), False)
-                lin[:, :3, col] = y[:, :3]
-        tb = _block_stacks(self._trans_disp, self._trans_cache, dt_ns)
-        wo = (np.ascontiguousarray(lin), self._tilt_limits, self._inertial,
-              p.pivot_mode == 'washout_point', np.ascontiguousarray(t_in),
-              self._soft, np.ascontiguousarray(self._trans_ss), self._rotated)
+        # the washout's banks for this trajectory's intervals (WashoutFilter.run's)
+        keys, index = np.unique(dt_ns, return_inverse=True)
+        banks = washout_banks(p, self._base_table, keys, pose_only=True)
         # Without an angular term (angular_weight 0, the default) the simulator's body rates and
         # semicircular canals feed nothing: their blocks are left out (a third of the work).
         n_h = len(self.names)
@@ -1106,11 +1005,12 @@ class WashoutFitness:
         weights_dt = dt_s.copy()
         weights_dt[0] = 0.0
         weights_dt /= weights_dt.sum()
-        arrays = (wo, tb, np.ascontiguousarray(dt_s), self._joints, self._limits, self._neutral,
-                  hb, self._heads, self._head_ss, vest, self._oto_ss, veh_f, veh_w, veh_stats,
-                  weights_dt, self._angular)
+        arrays = (f, w, index.astype(np.int64).reshape(-1), np.ascontiguousarray(dt_s),
+                  np.ascontiguousarray((stamps - stamps[0]) * 1e-9), self._joints, self._limits,
+                  self._neutral, hb, self._heads, self._head_ss, vest, self._oto_ss, veh_f,
+                  veh_w, veh_stats, weights_dt, self._angular)
         common = reference_metrics(ref, self.names, self.config.platform)
-        return _Trajectory(stamps, f, w, ref, arrays, common)
+        return _Trajectory(stamps, f, w, ref, arrays, common, keys, banks)
 
     # -- evaluation ----------------------------------------------------------------------
 
@@ -1127,20 +1027,56 @@ class WashoutFitness:
             raise InputError('washout positions must be finite')
         return np.ascontiguousarray(X), single
 
-    def raw_metrics(self, X, trajectory=0):
-        """Raw metrics of positions ``X`` (n, 3) on one trajectory (see :func:`combine`).
+    def raw_metrics(self, X, trajectory=0, table=None):
+        """Raw metrics of positions ``X`` (n, 3) on one trajectory (see :func:`combine`), and
+        each row's ``tilt_rate`` (rad/s, :func:`~washout_ros.core.tuning.tilt_rate`) and
+        ``limited_share``.
 
+        ``table``: each row's own washout parameters (``{field: (n, axes)}`` of
+        :data:`~washout_ros.core.washout.TABLE_FIELDS`,
+        :func:`~washout_ros.core.washout.parameter_table`); default the configured ones.
         ``mse_w`` is NaN unless ``settings.angular_weight`` > 0 (it is not computed then).
         """
         X, _ = self._check_positions(X)
         tr = self.trajectories[trajectory]
         if tr.arrays is None:
+            if table is not None:
+                raise ConfigError('per-row washout parameters need the classical method')
             return self._chain_metrics(X, tr)
-        out = np.empty((X.shape[0], 13 + _N_HEAD * len(self.names)))
-        _swarm(numba.get_num_threads(), X, self.common_position_m, *tr.arrays, out)
-        raw = {'usage': out[:, 0], 'margins': out[:, 1:13]}
+        n = X.shape[0]
+        p = self.config.washout
+        if table is None:
+            table = {k: np.repeat(v, n, axis=0) for k, v in self._base_table.items()}
+            banks = (tr.banks[0],) + tuple(tuple(np.repeat(a, n, axis=-1) for a in b[:5])
+                                           + b[5:] for b in tr.banks[1:])
+            steady = (self._base_steady[0],) + tuple(np.repeat(a, n, axis=-1)
+                                                     for a in self._base_steady[1:])
+        else:
+            banks = washout_banks(p, table, tr.keys, pose_only=True)
+            steady = washout_steady(p, table)
+        copies = washout_copies(p, table, X, self.common_position_m)
+        wstate = washout_initial_state(steady, copies, tr.f[0], tr.w[0])
+        # One lockstep chunk of rows per thread, the last padded with copies of its last row;
+        # the derivative (banks[0], states 0-1) is one for all rows: every chunk gets it.
+        chunks = max(1, min(n, numba.get_num_threads()))
+        size = -(-n // chunks)
+
+        def per_row(a, axis, shared=False):
+            if shared:
+                return np.ascontiguousarray(np.repeat(np.asarray(a)[None], chunks, axis=0))
+            return _split(a, chunks, size, axis)
+
+        out = np.empty((chunks, size, _N_FIXED + _N_HEAD * len(self.names)))
+        _swarm(*(tuple(per_row(a, -1, g == 0) for a in b[:5]) + b[5:]
+                 for g, b in enumerate(banks)),
+               tuple(per_row(a, 0) for a in copies), p.gravity_mode == 'reid_nahon',
+               tuple(per_row(a, -1 if i < 6 else 0, i < 2) for i, a in enumerate(wstate)),
+               *tr.arrays, out)
+        out = out.reshape(chunks * size, -1)[:n]
+        raw = {'usage': out[:, 0], 'margins': out[:, 1:13], 'tilt_rate': out[:, 13],
+               'limited_share': out[:, 14]}
         for h, nm in enumerate(self.names):
-            o = 13 + _N_HEAD * h
+            o = _N_FIXED + _N_HEAD * h
             raw[nm] = {'mse_f': out[:, o], 'mse_w': out[:, o + 1], 'corr_f': out[:, o + 2]}
         return raw
 

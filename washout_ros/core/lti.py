@@ -49,7 +49,8 @@ from washout_ros.core.errors import ConfigError, InputError
 
 __all__ = [
     'ContinuousSystem', 'DiscreteStep', 'discretize', 'DiscretizationCache', 'StateSpaceFilter',
-    'ss_run', 'foh_sample', 'dt_to_ns', 'METHODS',
+    'ss_run', 'foh_sample', 'dt_to_ns', 'METHODS', 'discrete_matrices', 'bank', 'bank_steady',
+    'bank_state', 'bank_step', 'bank_entry', 'bank_concat',
 ]
 
 #: Discretisation methods of :class:`ContinuousSystem` (module docstring).
@@ -148,24 +149,147 @@ def discretize(system, dt):
     dt = float(dt)
     if not (np.isfinite(dt) and dt > 0.0):
         raise InputError(f'sample interval must be a positive finite number of seconds, got {dt}')
-    n, m = system.n_states, system.n_inputs
-    if system.method == 'tustin':
-        half = 0.5 * dt * system.A
+    phi, p, q = discrete_matrices(system.A, system.B, dt, system.method)
+    return DiscreteStep(np.ascontiguousarray(phi), np.ascontiguousarray(p),
+                        np.ascontiguousarray(q))
+
+
+def discrete_matrices(a, b, dt_s, method='foh'):
+    """``(Phi, P, Q)`` of stacked systems: the one discretisation (module docstring).
+
+    ``a`` (..., n, n), ``b`` (..., n, m) and ``dt_s`` (seconds, > 0, broadcast against the
+    leading axes) give ``Phi`` (..., n, n), ``P`` and ``Q`` (..., n, m); :func:`discretize` is
+    the case of one system and one interval, the banks of :func:`bank` that of many.
+    """
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    h = np.asarray(dt_s, dtype=float)[..., None, None]
+    n, m = a.shape[-1], b.shape[-1]
+    if method == 'tustin':
+        half = 0.5 * h * a
         lhs = np.eye(n) - half
         phi = np.linalg.solve(lhs, np.eye(n) + half)
-        p = np.linalg.solve(lhs, 0.5 * dt * system.B)
-        return DiscreteStep(np.ascontiguousarray(phi), np.ascontiguousarray(p),
-                            np.ascontiguousarray(p.copy()))
-    aug = np.zeros((n + 2 * m, n + 2 * m))
-    aug[:n, :n] = system.A * dt
-    aug[:n, n:n + m] = system.B * dt
-    aug[n:n + m, n + m:] = np.eye(m)
+        p = np.linalg.solve(lhs, 0.5 * h * b)
+        return phi, p, p.copy()
+    lead = np.broadcast_shapes(a.shape[:-2], b.shape[:-2], h.shape[:-2])
+    aug = np.zeros(lead + (n + 2 * m, n + 2 * m))
+    aug[..., :n, :n] = a * h
+    aug[..., :n, n:n + m] = b * h
+    aug[..., n:n + m, n + m:] = np.eye(m)
     e = scipy.linalg.expm(aug)
-    phi = e[:n, :n]
-    gamma0 = e[:n, n:n + m]
-    q = e[:n, n + m:]
-    return DiscreteStep(np.ascontiguousarray(phi), np.ascontiguousarray(gamma0 - q),
-                        np.ascontiguousarray(q))
+    q = e[..., :n, n + m:]
+    return e[..., :n, :n], e[..., :n, n:n + m] - q, q
+
+
+def bank(a, b, c, d, inputs, outputs, dt_ns, method='foh'):
+    """A bank: G single-input blocks of at most three states for P copies, discretised for the
+    K intervals ``dt_ns`` (int64 ns), in the layout of :func:`bank_step` (copies last).
+
+    ``a`` (G, P, nb, nb), ``b`` (G, P, nb), ``c`` (G, P, no, nb), ``d`` (G, P, no): each block's
+    continuous matrices per copy (zero-padded to ``nb`` states and ``no`` outputs);
+    ``inputs`` (G,) the input row feeding each block, ``outputs`` (G, no) the output row of
+    each of its outputs (-1: none). Returns ``(phi (G, K, nb, nb, P), p, q (G, K, nb, P),
+    c (G, no, nb, P), d (G, no, P), inputs, outputs)``. A block-diagonal system is its blocks
+    side by side, so this is the same filter as :func:`discretize` of the whole system (to
+    rounding), computed for every copy at once.
+    """
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    h = np.asarray(dt_ns, dtype=np.int64) * 1e-9
+    phi, p, q = discrete_matrices(a[:, :, None], b[:, :, None, :, None], h[None, None, :],
+                                  method)
+    return (np.ascontiguousarray(phi.transpose(0, 2, 3, 4, 1)),
+            np.ascontiguousarray(p[..., 0].transpose(0, 2, 3, 1)),
+            np.ascontiguousarray(q[..., 0].transpose(0, 2, 3, 1)),
+            np.ascontiguousarray(np.asarray(c, dtype=float).transpose(0, 2, 3, 1)),
+            np.ascontiguousarray(np.asarray(d, dtype=float).transpose(0, 2, 1)),
+            np.ascontiguousarray(inputs, dtype=np.int64),
+            np.ascontiguousarray(outputs, dtype=np.int64))
+
+
+def bank_steady(a, b):
+    """Steady state per unit input of each block and copy, ``-A^-1 B``: (G, nb, P) for ``a``
+    (G, P, nb, nb), ``b`` (G, P, nb) as :func:`bank` takes them."""
+    s = np.linalg.solve(np.asarray(a, dtype=float), -np.asarray(b, dtype=float)[..., None])
+    return np.ascontiguousarray(s[..., 0].transpose(0, 2, 1))
+
+
+def bank_state(n_blocks, n_states, n_copies):
+    """Zero state ``(x (G, nb, P), previous input (G, P))`` of a bank."""
+    return np.zeros((n_blocks, n_states, n_copies)), np.zeros((n_blocks, n_copies))
+
+
+@numba.njit(cache=True, inline='always')
+def bank_step(b, j, u, xs, ups, propagate, y):
+    """One sample of a bank (:func:`bank`) for its P copies, in place.
+
+    ``j``: the entry of this sample's interval; ``u`` (m, P) the inputs, ``xs`` (G, nb, P)
+    and ``ups`` (G, P) the states and previous inputs (updated), ``y`` (p, P) receives the
+    outputs. The recursion is :func:`foh_sample`'s, term for term in its order (the zero
+    entries of the full matrices add exact zeros), written out per block size (1-3 states,
+    1-3 outputs) with the copies innermost, so that it vectorises over them.
+    """
+    phi, p, q, c, d, inputs, outputs = b
+    nb = phi.shape[2]
+    no = outputs.shape[1]
+    n_p = u.shape[1]
+    for g in range(phi.shape[0]):
+        i_in = inputs[g]
+        o0 = outputs[g, 0]
+        o1 = outputs[g, 1] if no > 1 else -1
+        o2 = outputs[g, 2] if no > 2 else -1
+        if nb == 1:
+            for k in range(n_p):
+                ub = u[i_in, k]
+                x0 = xs[g, 0, k]
+                if propagate:
+                    x0 = 0.0 + phi[g, j, 0, 0, k] * x0 + (p[g, j, 0, k] * ups[g, k]
+                                                          + q[g, j, 0, k] * ub)
+                    xs[g, 0, k] = x0
+                if o0 >= 0:
+                    y[o0, k] = 0.0 + c[g, 0, 0, k] * x0 + d[g, 0, k] * ub
+                ups[g, k] = ub
+        elif nb == 2:
+            for k in range(n_p):
+                ub = u[i_in, k]
+                x0, x1 = xs[g, 0, k], xs[g, 1, k]
+                if propagate:
+                    up = ups[g, k]
+                    n0 = (0.0 + phi[g, j, 0, 0, k] * x0 + phi[g, j, 0, 1, k] * x1
+                          + (p[g, j, 0, k] * up + q[g, j, 0, k] * ub))
+                    n1 = (0.0 + phi[g, j, 1, 0, k] * x0 + phi[g, j, 1, 1, k] * x1
+                          + (p[g, j, 1, k] * up + q[g, j, 1, k] * ub))
+                    x0, x1 = n0, n1
+                    xs[g, 0, k], xs[g, 1, k] = x0, x1
+                if o0 >= 0:
+                    y[o0, k] = 0.0 + c[g, 0, 0, k] * x0 + c[g, 0, 1, k] * x1 + d[g, 0, k] * ub
+                if o1 >= 0:
+                    y[o1, k] = 0.0 + c[g, 1, 0, k] * x0 + c[g, 1, 1, k] * x1 + d[g, 1, k] * ub
+                ups[g, k] = ub
+        else:
+            for k in range(n_p):
+                ub = u[i_in, k]
+                x0, x1, x2 = xs[g, 0, k], xs[g, 1, k], xs[g, 2, k]
+                if propagate:
+                    up = ups[g, k]
+                    n0 = (0.0 + phi[g, j, 0, 0, k] * x0 + phi[g, j, 0, 1, k] * x1
+                          + phi[g, j, 0, 2, k] * x2 + (p[g, j, 0, k] * up + q[g, j, 0, k] * ub))
+                    n1 = (0.0 + phi[g, j, 1, 0, k] * x0 + phi[g, j, 1, 1, k] * x1
+                          + phi[g, j, 1, 2, k] * x2 + (p[g, j, 1, k] * up + q[g, j, 1, k] * ub))
+                    n2 = (0.0 + phi[g, j, 2, 0, k] * x0 + phi[g, j, 2, 1, k] * x1
+                          + phi[g, j, 2, 2, k] * x2 + (p[g, j, 2, k] * up + q[g, j, 2, k] * ub))
+                    x0, x1, x2 = n0, n1, n2
+                    xs[g, 0, k], xs[g, 1, k], xs[g, 2, k] = x0, x1, x2
+                if o0 >= 0:
+                    y[o0, k] = (0.0 + c[g, 0, 0, k] * x0 + c[g, 0, 1, k] * x1
+                                + c[g, 0, 2, k] * x2 + d[g, 0, k] * ub)
+                if o1 >= 0:
+                    y[o1, k] = (0.0 + c[g, 1, 0, k] * x0 + c[g, 1, 1, k] * x1
+                                + c[g, 1, 2, k] * x2 + d[g, 1, k] * ub)
+                if o2 >= 0:
+                    y[o2, k] = (0.0 + c[g, 2, 0, k] * x0 + c[g, 2, 1, k] * x1
+                                + c[g, 2, 2, k] * x2 + d[g, 2, k] * ub)
+                ups[g, k] = ub
 
 
 def dt_to_ns(dt_s):
@@ -374,3 +498,15 @@ class StateSpaceFilter:
                    self.u_prev, self.primed)
         self.primed = True
         return y[0]
+
+
+def bank_entry(b, i):
+    """The bank ``b`` (:func:`bank`) for its ``i``-th interval alone."""
+    return (np.ascontiguousarray(b[0][:, i:i + 1]), np.ascontiguousarray(b[1][:, i:i + 1]),
+            np.ascontiguousarray(b[2][:, i:i + 1])) + tuple(b[3:])
+
+
+def bank_concat(banks):
+    """One bank of the intervals of several (same blocks and copies), in their order."""
+    return tuple(np.ascontiguousarray(np.concatenate([b[i] for b in banks], axis=1))
+                 for i in range(3)) + tuple(banks[0][3:])

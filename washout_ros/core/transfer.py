@@ -29,7 +29,8 @@ import numpy as np
 from washout_ros.core.errors import ConfigError
 from washout_ros.core.lti import ContinuousSystem
 
-__all__ = ['transfer', 'transfer_matrices', 'derivative_system', 'cross3']
+__all__ = ['transfer', 'transfer_matrices', 'derivative_system', 'derivative_blocks', 'cross3',
+           'transfer_scalars']
 
 
 @numba.njit(cache=True, inline='always')
@@ -38,15 +39,20 @@ def cross3(a0, a1, a2, b0, b1, b2):
     return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
 
 
+@numba.njit(cache=True, inline='always')
+def transfer_scalars(f0, f1, f2, w0, w1, w2, dw0, dw1, dw2, r0, r1, r2):
+    """Eq. 5 for one sample, as scalars: ``f + dw x r + w x (w x r)``."""
+    c0, c1, c2 = cross3(w0, w1, w2, r0, r1, r2)
+    e0, e1, e2 = cross3(w0, w1, w2, c0, c1, c2)
+    a0, a1, a2 = cross3(dw0, dw1, dw2, r0, r1, r2)
+    return f0 + a0 + e0, f1 + a1 + e1, f2 + a2 + e2
+
+
 @numba.njit(cache=True)
 def transfer_point(f, w, dw, r, out):
     """Eq. 5 for one sample: ``out = f + dw x r + w x (w x r)``; all arguments (3,)."""
-    c0, c1, c2 = cross3(w[0], w[1], w[2], r[0], r[1], r[2])
-    e0, e1, e2 = cross3(w[0], w[1], w[2], c0, c1, c2)
-    a0, a1, a2 = cross3(dw[0], dw[1], dw[2], r[0], r[1], r[2])
-    out[0] = f[0] + a0 + e0
-    out[1] = f[1] + a1 + e1
-    out[2] = f[2] + a2 + e2
+    out[0], out[1], out[2] = transfer_scalars(f[0], f[1], f[2], w[0], w[1], w[2], dw[0], dw[1],
+                                              dw[2], r[0], r[1], r[2])
 
 
 @numba.njit(cache=True)
@@ -93,17 +99,28 @@ def transfer_matrices(angular_velocity, angular_acceleration):
     return skew(dw) + sw @ sw
 
 
+def _derivative_tau(cutoff_hz):
+    cutoff_hz = np.asarray(cutoff_hz, dtype=float)
+    if not (np.all(np.isfinite(cutoff_hz)) and np.all(cutoff_hz > 0.0)):
+        raise ConfigError('transfer.angular_acceleration_cutoff_hz must be a positive number of '
+                          f'hertz (20.0 is a good default), got {cutoff_hz.tolist()}')
+    return 1.0 / (2.0 * np.pi * cutoff_hz)
+
+
 def derivative_system(cutoff_hz, n_axes=3):
     """Band-limited derivative ``s / (tau s + 1)`` per axis, ``tau = 1 / (2 pi cutoff_hz)``.
 
     Discretised by the trapezoidal rule (:mod:`washout_ros.core.lti`): ``tau`` is close to the
     sample interval, where FOH reads the derivative of a smooth signal late and low.
     """
-    cutoff_hz = float(cutoff_hz)
-    if not (np.isfinite(cutoff_hz) and cutoff_hz > 0.0):
-        raise ConfigError('transfer.angular_acceleration_cutoff_hz must be a positive number of '
-                          f'hertz (20.0 is a good default), got {cutoff_hz}')
-    tau = 1.0 / (2.0 * np.pi * cutoff_hz)
+    a, b, c, d = derivative_blocks(float(cutoff_hz))
     eye = np.eye(n_axes)
+    return ContinuousSystem(a[0, 0] * eye, b[0] * eye, c[0, 0] * eye, d[0] * eye, 'tustin')
+
+
+def derivative_blocks(cutoff_hz):
+    """The derivative of one axis, ``(A, B, C, D)`` of shapes (..., 1, 1), (..., 1), (..., 1,
+    1), (..., 1) over the shape of ``cutoff_hz`` (the banks of the washout kernel; Tustin)."""
+    tau = _derivative_tau(cutoff_hz)[..., None]
     # e' = (u - e) / tau is a first-order low-pass; the derivative estimate is (u - e) / tau.
-    return ContinuousSystem(-eye / tau, eye / tau, -eye / tau, eye / tau, 'tustin')
+    return (-1.0 / tau)[..., None], 1.0 / tau, (-1.0 / tau)[..., None], 1.0 / tau

@@ -53,6 +53,7 @@ from washout_ros.core.chain import config_from_parameters, simulate
 from washout_ros.core.errors import ConfigError, InputError
 from washout_ros.core.fitness import _stacked, combine, reference_metrics, WashoutFitness
 from washout_ros.core.mpc import tilt_rate_excess
+from washout_ros.core.washout import parameter_table, TABLE_FIELDS
 
 __all__ = ['Variable', 'DEFAULT_BOUNDS', 'TUNABLE', 'variables', 'TuningFitness',
            'constraint_values', 'evaluate_candidate', 'InProcess', 'tilt_rate',
@@ -216,11 +217,12 @@ def constraint_values(result, names, method='classical'):
 
 
 def _violation(values, settings):
+    """Summed relative excess of the figures ``values`` has over their limits."""
     limits = {'tilt_rate_rad_s': settings.max_tilt_rate_rad_s,
               'limited_share': settings.max_limited_share,
               'false_cue_share': settings.max_false_cue_share}
     return sum(max(values[k] / limits[k] - 1.0, 0.0) if limits[k] > 0.0 else
-               float(values[k] > 0.0) for k in limits)
+               float(values[k] > 0.0) for k in limits if k in values)
 
 
 def evaluate_candidate(params, r, trajectory, names):
@@ -297,6 +299,14 @@ class TuningFitness:
         # washout position alone: the compiled kernel
         self.position_only = sum(v.name == 'washout_position' for v in self.variables) == \
             len(self.variables) == 3
+        # the classical washout's per-axis parameters: the same kernel, each row with its own
+        # (washout.parameter_table); the false-cue constraint needs the chain's perception
+        self.swarm = (config.method == 'classical' and self.settings.max_false_cue_share >= 1.0
+                      and all(v.name == 'washout_position'
+                              or cfg.WASHOUT_PARAMETER_NAMES.get(v.name) in TABLE_FIELDS
+                              for v in self.variables))
+        if self.swarm:
+            self._check_corners()
         self.evaluator = evaluator or InProcess()
         self._trajectories = None          # (stamps, f, w) per trajectory, one list object
         self.evaluations = 0
@@ -327,6 +337,67 @@ class TuningFitness:
         r = np.array(out.get('washout_position', self.config.washout_position_m), dtype=float)
         return out, r
 
+    def _check_corners(self):
+        # Every row of the swarm is a valid filter if the corners of the bounds are (the
+        # checks of WashoutParameters are per value: ranges and signs).
+        base = self.config.washout
+        for side, values in (('lower', self.lower), ('upper', self.upper)):
+            table = self._table(values[None])
+            try:
+                base.replace(**{k: v[0] for k, v in table.items()})
+            except ConfigError as exc:
+                raise ConfigError(f'the {side} tuning bounds make an invalid filter: {exc}; '
+                                  f'change optimizer.{side}.<name>') from None
+
+    def _table(self, X):
+        """The rows' washout parameters (``washout.parameter_table``, n rows) and positions."""
+        table = parameter_table(self.config.washout, X.shape[0])
+        for col, v in enumerate(self.variables):
+            if v.name == 'washout_position':
+                continue
+            column = table[cfg.WASHOUT_PARAMETER_NAMES[v.name]]
+            if v.index is None:
+                column[:] = X[:, col:col + 1]
+            else:
+                column[:, v.index] = X[:, col]
+        return table
+
+    def _positions(self, X):
+        r = np.repeat(self.config.washout_position_m[None], X.shape[0], axis=0)
+        for col, v in enumerate(self.variables):
+            if v.name == 'washout_position':
+                r[:, v.index] = X[:, col]
+        return r
+
+    def _evaluate_swarm(self, X):
+        # the compiled kernel, each row with its own position and filter parameters
+        fit = self.position
+        table = None if self.position_only else self._table(X)
+        r = self._positions(X)
+        values = np.empty((len(fit.trajectories), X.shape[0]))
+        figures = [[None] * len(fit.trajectories) for _ in range(X.shape[0])]
+        for j, tr in enumerate(fit.trajectories):
+            raw = fit.raw_metrics(r, j, table)
+            total, _ = combine(raw, tr.common, self.settings, fit.mode, fit.names, fit.master,
+                               self.config.platform.stroke_m)
+            for i in range(X.shape[0]):
+                figures[i][j] = {'tilt_rate_rad_s': float(raw['tilt_rate'][i]),
+                                 'limited_share': float(raw['limited_share'][i])}
+                excess = _violation(figures[i][j], self.settings)
+                if excess > 0.0 and table is not None:
+                    total[i] = self.settings.penalty_infeasible * (1.0 + excess)
+            values[j] = total
+        f = values.sum(axis=0) if fit.aggregate == 'sum' else values.max(axis=0)
+        return f, figures
+
+    def figures(self, x):
+        """The constrained figures of one row per trajectory, by the whole chain
+        (:func:`constraint_values`: tilt rate, limited share, false-cue share)."""
+        overrides, r = self.candidate(x)
+        params = {**self.params, **overrides}
+        return [evaluate_candidate(params, r, (tr.stamps, tr.f, tr.w), self.position.names)[1]
+                for tr in self.position.trajectories]
+
     def evaluate(self, X):
         """``(F (n,), constraint figures: list per row of dicts per trajectory)``."""
         X = np.atleast_2d(np.asarray(X, dtype=float))
@@ -336,6 +407,8 @@ class TuningFitness:
         if self.position_only:
             order = [self.labels.index(f'washout_position[{i}]') for i in range(3)]
             return self.position(X[:, order]), [None] * X.shape[0]
+        if self.swarm:
+            return self._evaluate_swarm(X)
         fit = self.position
         candidates = []
         for x in X:

@@ -79,6 +79,7 @@ Streaming (:meth:`WashoutFilter.step`) and batch (:meth:`WashoutFilter.run`) run
 kernel, :func:`washout_kernel`, so they agree bit for bit.
 """
 
+from collections import OrderedDict
 from dataclasses import dataclass, field, fields, replace
 import math
 
@@ -86,8 +87,15 @@ import numba
 import numpy as np
 
 from washout_ros.core.errors import ConfigError, InputError
-from washout_ros.core.lti import ContinuousSystem, DiscretizationCache, foh_sample
-from washout_ros.core.transfer import cross3, derivative_system, transfer_point
+from washout_ros.core.lti import (
+    bank,
+    bank_concat,
+    bank_entry,
+    bank_steady,
+    bank_step,
+    ContinuousSystem,
+)
+from washout_ros.core.transfer import cross3, derivative_blocks, transfer_scalars
 
 __all__ = ['WashoutParameters', 'WashoutFilter', 'WashoutOutput', 'washout_system',
            'check_signals', 'block_intervals', 'step_interval', 'tilt_update', 'rotate_zyx',
@@ -221,30 +229,66 @@ class WashoutParameters:
         return replace(self, **changes)
 
 
-def _translation_system(scale, wn, zeta, wb):
+def _translation_block(scale, wn, zeta, wb):
     # s / ((s^2 + 2 zeta wn s + wn^2)(s + wb)) in controllable form: state [v, v', v''],
     # displacement = v', velocity = v'', high-passed acceleration = v''' (direct feedthrough).
-    a2 = 2.0 * zeta * wn + wb
-    a1 = wn * wn + 2.0 * zeta * wn * wb
-    a0 = wn * wn * wb
-    a = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-a0, -a1, -a2]])
-    b = np.array([[0.0], [0.0], [scale]])
-    c = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-a0, -a1, -a2]])
-    d = np.array([[0.0], [0.0], [scale]])
-    return ContinuousSystem(a, b, c, d)
+    # Arguments broadcast: (A, B, C, D) of shapes (..., 3, 3), (..., 3), (..., 3, 3), (..., 3).
+    scale, wn, zeta, wb = np.broadcast_arrays(*(np.asarray(v, dtype=float)
+                                                for v in (scale, wn, zeta, wb)))
+    a = np.zeros(scale.shape + (3, 3))
+    a[..., 0, 1] = 1.0
+    a[..., 1, 2] = 1.0
+    a[..., 2, 0] = -(wn * wn * wb)
+    a[..., 2, 1] = -(wn * wn + 2.0 * zeta * wn * wb)
+    a[..., 2, 2] = -(2.0 * zeta * wn + wb)
+    b = np.zeros(scale.shape + (3,))
+    b[..., 2] = scale
+    return a, b, a.copy(), b.copy()
+
+
+def _lowpass_block(scale, wn, zeta):
+    # wn^2 / (s^2 + 2 zeta wn s + wn^2): (A, B, C, D) of shapes (..., 2, 2), (..., 2),
+    # (..., 1, 2), (..., 1)
+    scale, wn, zeta = np.broadcast_arrays(*(np.asarray(v, dtype=float)
+                                            for v in (scale, wn, zeta)))
+    a = np.zeros(scale.shape + (2, 2))
+    a[..., 0, 1] = 1.0
+    a[..., 1, 0] = -wn * wn
+    a[..., 1, 1] = -2.0 * zeta * wn
+    b = np.zeros(scale.shape + (2,))
+    b[..., 1] = scale
+    c = np.zeros(scale.shape + (1, 2))
+    c[..., 0, 0] = wn * wn
+    return a, b, c, np.zeros(scale.shape + (1,))
+
+
+def _rotation_block(scale, wn, zeta):
+    # s / (s^2 + 2 zeta wn s + wn^2): angle = q', high-passed rate = q''. Shapes as
+    # _lowpass_block's, with two outputs.
+    a, b, _, _ = _lowpass_block(scale, wn, zeta)
+    c = np.zeros(a.shape[:-2] + (2, 2))
+    c[..., 0, 1] = 1.0
+    c[..., 1, :] = a[..., 1, :]
+    d = np.zeros(a.shape[:-2] + (2,))
+    d[..., 1] = b[..., 1]
+    return a, b, c, d
+
+
+def _system(block):
+    a, b, c, d = block
+    return ContinuousSystem(a, b[:, None], c, d[:, None])
+
+
+def _translation_system(scale, wn, zeta, wb):
+    return _system(_translation_block(scale, wn, zeta, wb))
 
 
 def _lowpass_system(scale, wn, zeta):
-    a = np.array([[0.0, 1.0], [-wn * wn, -2.0 * zeta * wn]])
-    return ContinuousSystem(a, np.array([[0.0], [scale]]), np.array([[wn * wn, 0.0]]),
-                            np.zeros((1, 1)))
+    return _system(_lowpass_block(scale, wn, zeta))
 
 
 def _rotation_system(scale, wn, zeta):
-    # s / (s^2 + 2 zeta wn s + wn^2): angle = q', high-passed rate = q''.
-    a = np.array([[0.0, 1.0], [-wn * wn, -2.0 * zeta * wn]])
-    return ContinuousSystem(a, np.array([[0.0], [scale]]), np.array([[0.0, 1.0], a[1]]),
-                            np.array([[0.0], [scale]]))
+    return _system(_rotation_block(scale, wn, zeta))
 
 
 def _permute_outputs(system, order):
@@ -329,42 +373,40 @@ def _inside(limit, margin):
 
 
 @numba.njit(cache=True, inline='always')
-def tilt_update(lp_x, lp_y, gravity, tilt_max, tilt_rate_max, tilt_acc_max, h, tilt, tilt_rate):
-    """Tilt coordination for one sample, updating ``tilt`` and ``tilt_rate`` in place.
+def tilt_update(lp_x, lp_y, gravity, max_pitch, max_roll, rate_pitch, rate_roll, acc_pitch,
+                acc_roll, h, roll, pitch, roll_rate, pitch_rate):
+    """Tilt coordination for one sample: the new ``(roll, pitch, roll_rate, pitch_rate)``.
 
     The target is the tilt whose gravity component equals the low-passed specific force
-    ``(lp_x, lp_y)``, clipped to ``tilt_max`` (pitch, roll); the tilt ([roll, pitch], rad) moves
-    toward it over ``h`` s with its rate ``tilt_rate`` ([roll, pitch], rad/s) at most
-    ``tilt_rate_max`` and its rate change at most ``tilt_acc_max * h`` (both per axis, in
-    (pitch, roll) order like every ``tilt.*`` parameter). ``h`` 0: no motion (first sample).
+    ``(lp_x, lp_y)``, clipped to the max angles; the tilt (rad) moves toward it over ``h`` s
+    with its rate (rad/s) at most the max rates and its rate change at most the max
+    accelerations times ``h`` (the ``tilt.*`` parameters, per axis). ``h`` 0: no motion (first
+    sample).
     """
     sp = min(max(lp_x / gravity, -1.0), 1.0)
-    pitch_target = -np.arcsin(sp)
-    cp = np.cos(pitch_target)
+    pitch_target = -math.asin(sp)
+    cp = math.cos(pitch_target)
     sr = min(max(lp_y / (gravity * cp), -1.0), 1.0)
-    roll_target = np.arcsin(sr)
+    roll_target = math.asin(sr)
     # A braking tilt lands within acc h^2 / 8 past its target (its last step cannot always be
     # a whole deceleration step): aim that much inside the angle limit. Where that is not small
     # (a huge acceleration limit, a long interval) the step lands exactly or the clip below
     # catches it.
-    roll_max = _inside(tilt_max[1], 0.125 * tilt_acc_max[1] * h * h)
-    pitch_max = _inside(tilt_max[0], 0.125 * tilt_acc_max[0] * h * h)
+    roll_max = _inside(max_roll, 0.125 * acc_roll * h * h)
+    pitch_max = _inside(max_pitch, 0.125 * acc_pitch * h * h)
     roll_target = min(max(roll_target, -roll_max), roll_max)
     pitch_target = min(max(pitch_target, -pitch_max), pitch_max)
     if h <= 0.0:
-        tilt_rate[0] = 0.0
-        tilt_rate[1] = 0.0
-        return
-    tilt_rate[0] = _braked_rate(roll_target - tilt[0], tilt_rate[0], tilt_rate_max[1],
-                                tilt_acc_max[1], h)
-    tilt_rate[1] = _braked_rate(pitch_target - tilt[1], tilt_rate[1], tilt_rate_max[0],
-                                tilt_acc_max[0], h)
+        return roll, pitch, 0.0, 0.0
+    roll_rate = _braked_rate(roll_target - roll, roll_rate, rate_roll, acc_roll, h)
+    pitch_rate = _braked_rate(pitch_target - pitch, pitch_rate, rate_pitch, acc_pitch, h)
     # never past the angle limit, even after a long interval (a stamp gap) left a rate behind
-    for i in range(2):
-        limit = tilt_max[1 - i]
-        moved = min(max(tilt[i] + tilt_rate[i] * h, -limit), limit)
-        tilt_rate[i] = (moved - tilt[i]) / h
-        tilt[i] = moved
+    moved = min(max(roll + roll_rate * h, -max_roll), max_roll)
+    roll_rate = (moved - roll) / h
+    roll = moved
+    moved = min(max(pitch + pitch_rate * h, -max_pitch), max_pitch)
+    pitch_rate = (moved - pitch) / h
+    return roll, moved, roll_rate, pitch_rate
 
 
 def settled_rates(w0):
@@ -387,83 +429,123 @@ def soft_limit(u, limit):
 @numba.njit(cache=True, inline='always')
 def rotate_zyx(roll, pitch, yaw, v):
     """``Rz(yaw) Ry(pitch) Rx(roll) v`` for a 3-vector ``v``, as three scalars."""
-    cr, sr = np.cos(roll), np.sin(roll)
-    cp, sp = np.cos(pitch), np.sin(pitch)
-    cy, sy = np.cos(yaw), np.sin(yaw)
-    return ((cy * cp * v[0] + (cy * sp * sr - sy * cr) * v[1] + (cy * sp * cr + sy * sr) * v[2]),
-            (sy * cp * v[0] + (sy * sp * sr + cy * cr) * v[1] + (sy * sp * cr - cy * sr) * v[2]),
-            -sp * v[0] + cp * sr * v[1] + cp * cr * v[2])
+    return rotate_trig(np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch), np.cos(yaw),
+                       np.sin(yaw), v[0], v[1], v[2])
+
+
+@numba.njit(cache=True, inline='always')
+def rotate_trig(cr, sr, cp, sp, cy, sy, v0, v1, v2):
+    """:func:`rotate_zyx` from the angles' cosines and sines."""
+    return ((cy * cp * v0 + (cy * sp * sr - sy * cr) * v1 + (cy * sp * cr + sy * sr) * v2),
+            (sy * cp * v0 + (sy * sp * sr + cy * cr) * v1 + (sy * sp * cr - cy * sr) * v2),
+            -sp * v0 + cp * sr * v1 + cp * cr * v2)
 
 
 @numba.njit(cache=True)
-def washout_kernel(deriv, att, trans, index, dt_s, specific_force, angular_velocity, r, offset,
-                   limits, soft, inertial, states, primed, out):
-    """The whole washout for a block of samples (state updated in place); see module doc.
+def washout_scratch(n_copies):
+    """Scratch of :func:`washout_step` for ``n_copies`` copies; its last entry (P, 6) holds,
+    after a step, the cosines and sines of each copy's commanded roll, pitch and yaw."""
+    return (np.zeros((3, 1)), np.zeros((3, 1)), np.zeros((5, n_copies)),
+            np.zeros((8, n_copies)), np.zeros((3, n_copies)), np.zeros((9, n_copies)),
+            np.zeros((n_copies, 6)))
 
-    ``deriv``, ``att``, ``trans``: the discrete derivative, attitude and translation systems
-    as ``(Phi, P, Q, C, D)`` stacks (``index`` picks the interval per sample). ``limits``:
-    gravity, then tilt max angle (2), rate (2), acceleration (2), all (pitch, roll).
-    ``soft``: the soft input limits, translation (3) then rotation (3), 0 for none.
-    ``inertial``: the translational channel takes the specific force in the cabin's inertial
-    frame (``gravity_mode 'reid_nahon'``). ``states``: derivative x and u, attitude x and u,
-    translation x and u, tilt [roll, pitch] and its rate. ``out`` (N, 25) receives pose (6),
-    pose rate (6), high-passed acceleration (3), specific force at the washout position (3),
-    angular acceleration (3), tilt [roll, pitch] (2) and its rate (2).
+
+@numba.njit(cache=True, inline='always')
+def washout_step(banks, j, dt, f, w, k, copies, inertial, state, scratch, propagate, o):
+    """The whole washout for one sample of P copies (state updated in place); module doc.
+
+    ``banks``: the derivative, attitude and translation banks (:func:`washout_banks`), ``j``
+    this sample's interval entry, ``dt`` its length (s); ``f[k]``, ``w[k]`` (``f``, ``w``
+    (N, 3)) the vehicle's specific force and angular velocity at the CG (the same for every
+    copy; read by index: a view of an array the threads share would make them contend for
+    its reference count). ``copies``:
+    ``(r, offset, limits, soft)`` (:func:`washout_copies`): per copy the washout position
+    (P, 3), its offset from the platform centre (P, 3; zero under ``pivot_mode 'paper'``),
+    gravity and the tilt's max angle, rate and acceleration (P, 7; each (pitch, roll)) and the
+    soft input limits (P, 6; translation, then rotation; 0 for none). ``inertial``: the
+    translational channel takes the specific force in the cabin's attitude (``gravity_mode
+    'reid_nahon'``). ``state``: the three banks' states and previous inputs, tilt [roll,
+    pitch] (P, 2) and its rate (P, 2) (:func:`washout_initial_state`). ``o`` (P, 25) receives
+    per copy: pose (6), pose rate (6), high-passed acceleration (3), specific force at the
+    washout position (3), angular acceleration (3), tilt [roll, pitch] (2) and its rate (2).
+    The copies are innermost in the banks, so a swarm of them vectorises.
     """
-    n = specific_force.shape[0]
-    d_x, d_u, a_x, a_u, t_x, t_u, tilt, tilt_rate = states
-    gravity = limits[0]
-    tilt_max, tilt_rate_max, tilt_acc_max = limits[1:3], limits[3:5], limits[5:7]
-    dw = np.empty(3)
-    fw = np.empty(3)
-    ua = np.empty(5)
-    ya = np.empty(8)
-    ut = np.empty(3)
-    yt = np.empty(9)
-    for k in range(n):
-        propagate = primed or k > 0
-        j = index[k]
-        foh_sample(deriv[0][j], deriv[1][j], deriv[2][j], deriv[3], deriv[4], d_x, d_u,
-                   angular_velocity[k], dw, propagate)
-        transfer_point(specific_force[k], angular_velocity[k], dw, r, fw)
-        ua[0] = fw[0]
-        ua[1] = fw[1]
-        for i in range(3):
-            ua[2 + i] = soft_limit(angular_velocity[k, i], soft[3 + i])
-        foh_sample(att[0][j], att[1][j], att[2][j], att[3], att[4], a_x, a_u, ua, ya, propagate)
+    deriv, att, trans = banks
+    x_d, u_d_prev, x_a, u_a_prev, x_t, u_t_prev, tilt, tilt_rate = state
+    u_d, y_d, u_a, y_a, u_t, y_t, cs = scratch
+    r, offset, limits, soft = copies
+    n_p = r.shape[0]
+    f0, f1, f2 = f[k, 0], f[k, 1], f[k, 2]
+    w0, w1, w2 = w[k, 0], w[k, 1], w[k, 2]
+    # the angular acceleration, one for all copies
+    u_d[0, 0], u_d[1, 0], u_d[2, 0] = w0, w1, w2
+    bank_step(deriv, j, u_d, x_d, u_d_prev, propagate, y_d)
+    dw0, dw1, dw2 = y_d[0, 0], y_d[1, 0], y_d[2, 0]
+    for q in range(n_p):
+        fw0, fw1, fw2 = transfer_scalars(f0, f1, f2, w0, w1, w2, dw0, dw1, dw2, r[q, 0],
+                                         r[q, 1], r[q, 2])
+        o[q, 15], o[q, 16], o[q, 17] = fw0, fw1, fw2
+        u_a[0, q] = fw0
+        u_a[1, q] = fw1
+        u_a[2, q] = soft_limit(w0, soft[q, 3])
+        u_a[3, q] = soft_limit(w1, soft[q, 4])
+        u_a[4, q] = soft_limit(w2, soft[q, 5])
+    bank_step(att, j, u_a, x_a, u_a_prev, propagate, y_a)
+    h = dt if propagate else 0.0
+    for q in range(n_p):
+        gravity = limits[q, 0]
         # tilt whose gravity component equals the low-passed specific force (module doc)
-        h = dt_s[k] if propagate else 0.0
-        tilt_update(ya[0], ya[1], gravity, tilt_max, tilt_rate_max, tilt_acc_max, h, tilt,
-                    tilt_rate)
-        o = out[k]
-        o[3] = ya[2] + tilt[0]
-        o[4] = ya[3] + tilt[1]
-        o[5] = ya[4]
-        o[9] = ya[5] + tilt_rate[0]
-        o[10] = ya[6] + tilt_rate[1]
-        o[11] = ya[7]
+        roll_t, pitch_t, roll_r, pitch_r = tilt_update(
+            y_a[0, q], y_a[1, q], gravity, limits[q, 1], limits[q, 2], limits[q, 3],
+            limits[q, 4], limits[q, 5], limits[q, 6], h, tilt[q, 0], tilt[q, 1],
+            tilt_rate[q, 0], tilt_rate[q, 1])
+        tilt[q, 0], tilt[q, 1], tilt_rate[q, 0], tilt_rate[q, 1] = roll_t, pitch_t, roll_r, pitch_r
+        roll = y_a[2, q] + roll_t
+        pitch = y_a[3, q] + pitch_t
+        yaw = y_a[4, q]
+        o[q, 3], o[q, 4], o[q, 5] = roll, pitch, yaw
+        o[q, 9] = y_a[5, q] + roll_r
+        o[q, 10] = y_a[6, q] + pitch_r
+        o[q, 11] = y_a[7, q]
+        # the commanded attitude's cosines and sines, for every rotation by it here and after
+        cr, sr = math.cos(roll), math.sin(roll)
+        cp, sp = math.cos(pitch), math.sin(pitch)
+        cy, sy = math.cos(yaw), math.sin(yaw)
+        cs[q, 0], cs[q, 1], cs[q, 2], cs[q, 3], cs[q, 4], cs[q, 5] = cr, sr, cp, sp, cy, sy
         if inertial:
             # Reid & Nahon: the specific force in the cabin's attitude, less gravity, so the
             # gravity component the cabin's own tilt renders is not cued again as translation
-            ut[0], ut[1], ut[2] = rotate_zyx(o[3], o[4], o[5], fw)
+            t0, t1, t2 = rotate_trig(cr, sr, cp, sp, cy, sy, o[q, 15], o[q, 16], o[q, 17])
         else:
-            ut[0], ut[1], ut[2] = fw[0], fw[1], fw[2]
-        ut[2] -= gravity
+            t0, t1, t2 = o[q, 15], o[q, 16], o[q, 17]
+        u_t[0, q] = soft_limit(t0, soft[q, 0])
+        u_t[1, q] = soft_limit(t1, soft[q, 1])
+        u_t[2, q] = soft_limit(t2 - gravity, soft[q, 2])
+    bank_step(trans, j, u_t, x_t, u_t_prev, propagate, y_t)
+    for q in range(n_p):
         for i in range(3):
-            ut[i] = soft_limit(ut[i], soft[i])
-        foh_sample(trans[0][j], trans[1][j], trans[2][j], trans[3], trans[4], t_x, t_u, ut, yt,
-                   propagate)
-        for i in range(3):
-            o[i] = yt[i]              # displacement
-            o[6 + i] = yt[3 + i]      # velocity
-            o[12 + i] = yt[6 + i]     # high-passed acceleration
-            o[15 + i] = fw[i]
-            o[18 + i] = dw[i]
-        o[21] = tilt[0]
-        o[22] = tilt[1]
-        o[23] = tilt_rate[0]
-        o[24] = tilt_rate[1]
-        centre_from_washout_point(o, offset)
+            o[q, i] = y_t[i, q]              # displacement
+            o[q, 6 + i] = y_t[3 + i, q]      # velocity
+            o[q, 12 + i] = y_t[6 + i, q]     # high-passed acceleration
+        o[q, 18], o[q, 19], o[q, 20] = dw0, dw1, dw2
+        o[q, 21], o[q, 22] = tilt[q, 0], tilt[q, 1]
+        o[q, 23], o[q, 24] = tilt_rate[q, 0], tilt_rate[q, 1]
+        d0, d1, d2 = offset[q, 0], offset[q, 1], offset[q, 2]
+        if d0 != 0.0 or d1 != 0.0 or d2 != 0.0:
+            centre_shift(o, q, d0, d1, d2, cs[q, 0], cs[q, 1], cs[q, 2], cs[q, 3], cs[q, 4],
+                         cs[q, 5])
+
+
+@numba.njit(cache=True)
+def washout_kernel(banks, index, dt_s, specific_force, angular_velocity, copies, inertial,
+                   state, primed, out):
+    """:func:`washout_step` over a block of N samples (``index``: each one's interval entry,
+    ``dt_s`` its length); ``out`` (N, P, 25). ``primed`` False: the first sample starts the
+    filters (not propagated)."""
+    scratch = washout_scratch(copies[0].shape[0])
+    for k in range(specific_force.shape[0]):
+        washout_step(banks, index[k], dt_s[k], specific_force, angular_velocity, k, copies,
+                     inertial, state, scratch, primed or k > 0, out[k])
 
 
 @numba.njit(cache=True)
@@ -473,20 +555,137 @@ def centre_from_washout_point(o, offset):
     ``C = W - (R - I) offset``, ``v_C = v_W - w x (R offset)``. Every cueing method ends here.
     """
     if offset[0] != 0.0 or offset[1] != 0.0 or offset[2] != 0.0:
-        rd0, rd1, rd2 = rotate_zyx(o[3], o[4], o[5], offset)
-        cp, sp = np.cos(o[4]), np.sin(o[4])
-        cy, sy = np.cos(o[5]), np.sin(o[5])
-        # world angular velocity from Euler rates: [Rz Ry e_x, Rz e_y, e_z] . rates
-        w0 = cy * cp * o[9] - sy * o[10]
-        w1 = sy * cp * o[9] + cy * o[10]
-        w2 = -sp * o[9] + o[11]
-        v0, v1, v2 = cross3(w0, w1, w2, rd0, rd1, rd2)
-        o[0] -= rd0 - offset[0]
-        o[1] -= rd1 - offset[1]
-        o[2] -= rd2 - offset[2]
-        o[6] -= v0
-        o[7] -= v1
-        o[8] -= v2
+        centre_shift(o[None], 0, offset[0], offset[1], offset[2], np.cos(o[3]), np.sin(o[3]),
+                     np.cos(o[4]), np.sin(o[4]), np.cos(o[5]), np.sin(o[5]))
+
+
+@numba.njit(cache=True, inline='always')
+def centre_shift(o, q, d0, d1, d2, cr, sr, cp, sp, cy, sy):
+    """:func:`centre_from_washout_point` of row ``q`` of ``o`` (P, >= 12) for the offset
+    ``(d0, d1, d2)``, from the cosines and sines of the row's angles."""
+    rd0, rd1, rd2 = rotate_trig(cr, sr, cp, sp, cy, sy, d0, d1, d2)
+    # world angular velocity from Euler rates: [Rz Ry e_x, Rz e_y, e_z] . rates
+    w0 = cy * cp * o[q, 9] - sy * o[q, 10]
+    w1 = sy * cp * o[q, 9] + cy * o[q, 10]
+    w2 = -sp * o[q, 9] + o[q, 11]
+    v0, v1, v2 = cross3(w0, w1, w2, rd0, rd1, rd2)
+    o[q, 0] -= rd0 - d0
+    o[q, 1] -= rd1 - d1
+    o[q, 2] -= rd2 - d2
+    o[q, 6] -= v0
+    o[q, 7] -= v1
+    o[q, 8] -= v2
+
+
+#: The fields of :class:`WashoutParameters` a copy of the washout has of its own
+#: (:func:`parameter_table`): the per-axis arrays, which the optimiser's swarm can tune per
+#: particle. The scalars (derivative corner, gravity) and the modes are shared.
+TABLE_FIELDS = tuple(f.name for f in fields(WashoutParameters)
+                     if f.name.split('_')[0] in WashoutParameters._SHAPES)
+
+
+def parameter_table(params, n_copies=1):
+    """``{field: (n_copies, axes) array}`` of the :data:`TABLE_FIELDS` of ``params``."""
+    return {name: np.repeat(np.asarray(getattr(params, name), dtype=float)[None], n_copies, 0)
+            for name in TABLE_FIELDS}
+
+
+def _block_arrays(params, table):
+    # The continuous blocks of the three banks, copies second: derivative (3 axes), attitude
+    # (tilt low-pass x, y; rotation roll, pitch, yaw) and translation (x, y, z).
+    t = table
+    # one derivative for every copy: its corner is a shared scalar
+    deriv = derivative_blocks(np.full((3, 1), params.angular_acceleration_cutoff_hz))
+    lp = _lowpass_block(t['tilt_scale'].T, t['tilt_cutoff_rad_s'].T, t['tilt_damping_ratio'].T)
+    rot = _rotation_block(t['rotation_scale'].T, t['rotation_cutoff_rad_s'].T,
+                          t['rotation_damping_ratio'].T)
+    # the low-pass has one output: pad it to the rotation's two
+    lp_c = np.concatenate([lp[2], np.zeros_like(lp[2])], axis=-2)
+    lp_d = np.concatenate([lp[3], np.zeros_like(lp[3])], axis=-1)
+    att = (np.concatenate([lp[0], rot[0]]), np.concatenate([lp[1], rot[1]]),
+           np.concatenate([lp_c, rot[2]]), np.concatenate([lp_d, rot[3]]))
+    trans = _translation_block(t['translation_scale'].T, t['translation_cutoff_rad_s'].T,
+                               t['translation_damping_ratio'].T, t['translation_break_rad_s'].T)
+    return deriv, att, trans
+
+
+# Input row of each block and output rows of its outputs (-1: none), per bank: the derivative
+# per axis; the attitude's low-passed specific force x, y (outputs 0, 1) and the rotation's
+# angles (2-4) and rates (5-7); the translation's displacement, velocity, acceleration.
+# ``pose_only``: the outputs the pose needs (the rotation's rates, the translation's velocity
+# and acceleration left out).
+_BANK_WIRING = {False: (([0, 1, 2], [[0], [1], [2]]),
+                        ([0, 1, 2, 3, 4], [[0, -1], [1, -1], [2, 5], [3, 6], [4, 7]]),
+                        ([0, 1, 2], [[0, 3, 6], [1, 4, 7], [2, 5, 8]])),
+                True: (([0, 1, 2], [[0], [1], [2]]),
+                       ([0, 1, 2, 3, 4], [[0, -1], [1, -1], [2, -1], [3, -1], [4, -1]]),
+                       ([0, 1, 2], [[0, -1, -1], [1, -1, -1], [2, -1, -1]]))}
+
+
+def washout_banks(params, table, dt_ns, pose_only=False):
+    """The washout's design for P copies and K intervals: its derivative (one for all copies:
+    its corner is shared), attitude and translation banks (:func:`~washout_ros.core.lti.bank`),
+    from the shared scalars of ``params`` and each copy's :func:`parameter_table` row. The
+    same matrices as :func:`attitude_system` and :func:`translation_system` discretised (to
+    rounding). ``pose_only``: the banks compute what the pose needs, and :func:`washout_step`
+    leaves the pose rate and the acceleration at zero (they still carry the tilt's rate and
+    the centre's shift): the optimiser's swarm, which needs the pose alone."""
+    blocks = _block_arrays(params, table)
+    methods = ('tustin', 'foh', 'foh')
+    return tuple(bank(*blk, ins, outs, dt_ns, m)
+                 for blk, (ins, outs), m in zip(blocks, _BANK_WIRING[bool(pose_only)], methods))
+
+
+def washout_steady(params, table):
+    """Steady state per unit input of every block of the three banks, (G, nb, P) each."""
+    return tuple(bank_steady(blk[0], blk[1]) for blk in _block_arrays(params, table))
+
+
+def washout_copies(params, table, washout_positions, platform_centre):
+    """``(r, offset, limits, soft)`` of P copies for :func:`washout_step`, from their washout
+    positions (P, 3) and :func:`parameter_table` rows."""
+    t = table
+    r = np.ascontiguousarray(np.atleast_2d(washout_positions), dtype=float)
+    offset = r - np.asarray(platform_centre, dtype=float) if \
+        params.pivot_mode == 'washout_point' else np.zeros_like(r)
+    limits = np.column_stack([np.full(r.shape[0], params.gravity_m_s2), t['tilt_max_angle_rad'],
+                              t['tilt_max_rate_rad_s'], t['tilt_max_acceleration_rad_s2']])
+    soft = np.column_stack([t['translation_limit'], t['rotation_limit']])
+    return (r, np.ascontiguousarray(offset), np.ascontiguousarray(limits),
+            np.ascontiguousarray(soft))
+
+
+def _soft_limits(u, limit):
+    # soft_limit over arrays
+    return np.array([soft_limit(float(a), float(b)) for a, b in
+                     zip(np.ravel(u), np.ravel(np.broadcast_to(limit, np.shape(u))))]
+                    ).reshape(np.shape(u))
+
+
+def washout_initial_state(steady, copies, specific_force0, angular_velocity0):
+    """State of P copies before their first sample (module doc, *Initial state*).
+
+    The derivative and the high-passes at the steady state of the first sample, transferred
+    with no angular acceleration; the tilt low-pass at rest, the roll and pitch high-passes
+    too (:func:`settled_rates`). The cabin starts level, so the translational input is the
+    same under either gravity mode.
+    """
+    r, _, limits, soft = copies
+    n_p = r.shape[0]
+    f0 = np.asarray(specific_force0, dtype=float)
+    w0 = np.asarray(angular_velocity0, dtype=float)
+    s_d, s_a, s_t = steady
+    fw = f0 + np.cross(w0, np.cross(w0, r))
+    trans_in = _soft_limits(fw - limits[:, :1] * [0.0, 0.0, 1.0], soft[:, :3])
+    rate_in = settled_rates(_soft_limits(np.broadcast_to(w0, (n_p, 3)), soft[:, 3:]))
+    att_in = np.column_stack([fw[:, :2], rate_in])
+    x_d = s_d * w0[:, None, None]       # one derivative for all copies
+    x_a = s_a * att_in.T[:, None, :]
+    x_a[:2] = 0.0   # the two tilt low-pass blocks come first
+    x_t = s_t * trans_in.T[:, None, :]
+    return (np.ascontiguousarray(x_d), np.zeros((3, 1)), np.ascontiguousarray(x_a),
+            np.zeros((5, n_p)), np.ascontiguousarray(x_t), np.zeros((3, n_p)),
+            np.zeros((n_p, 2)), np.zeros((n_p, 2)))
 
 
 @dataclass(frozen=True)
@@ -641,6 +840,7 @@ class WashoutFilter:
             raise ConfigError('washout_position must be three finite numbers (x, y, z in metres '
                               f'from the vehicle CG), got {np.atleast_1d(value).tolist()}')
         self._r = r
+        self._copy = None
 
     @property
     def platform_centre(self):
@@ -653,19 +853,37 @@ class WashoutFilter:
             raise ConfigError('platform_centre must be three finite numbers (metres from the '
                               f'vehicle CG), got {value!r}')
         self._centre = c
+        self._copy = None
 
     def _build(self):
         p = self.params
-        self._deriv = derivative_system(p.angular_acceleration_cutoff_hz)
-        self._att = attitude_system(p)
-        self._trans = translation_system(p)
-        self._caches = tuple(DiscretizationCache(s) for s in (self._deriv, self._att,
-                                                               self._trans))
-        self._limits = np.concatenate([[p.gravity_m_s2], p.tilt_max_angle_rad,
-                                       p.tilt_max_rate_rad_s, p.tilt_max_acceleration_rad_s2])
+        self._table = parameter_table(p)
+        self._steady = washout_steady(p, self._table)
         self._inertial = p.gravity_mode == 'reid_nahon'
-        self._soft = np.concatenate([p.translation_limit, p.rotation_limit])
+        self._memo = OrderedDict()      # interval (ns) -> the banks of that interval
+        self._copy = None
         self._last_dt_ns = None
+
+    def _copies(self):
+        if self._copy is None:
+            self._copy = washout_copies(self.params, self._table, self._r[None], self._centre)
+        return self._copy
+
+    def _banks(self, keys):
+        """The banks for the distinct intervals ``keys`` (int ns), from a memo per interval."""
+        if len(keys) > _MEMO_MAX:
+            return washout_banks(self.params, self._table, np.asarray(keys, dtype=np.int64))
+        missing = [int(k) for k in keys if int(k) not in self._memo]
+        if missing:
+            banks = washout_banks(self.params, self._table, np.array(missing, dtype=np.int64))
+            for i, key in enumerate(missing):
+                self._memo[key] = tuple(bank_entry(b, i) for b in banks)
+        per = [self._memo[int(k)] for k in keys]
+        while len(self._memo) > _MEMO_MAX:
+            self._memo.popitem(last=False)
+        if len(per) == 1:
+            return per[0]
+        return tuple(bank_concat([pk[i] for pk in per]) for i in range(3))
 
     def set_params(self, params):
         """New filter parameters; the state restarts from the current input (see reset)."""
@@ -675,8 +893,7 @@ class WashoutFilter:
 
     def reset(self):
         """Forget the past: the next sample starts the filters (platform at neutral)."""
-        self._states = tuple(np.zeros(n) for s in (self._deriv, self._att, self._trans)
-                             for n in (s.n_states, s.n_inputs)) + (np.zeros(2), np.zeros(2))
+        self._state = None
         self._f_row = np.zeros((1, 3))
         self._w_row = np.zeros((1, 3))
         self._primed = False
@@ -687,30 +904,7 @@ class WashoutFilter:
         return self._primed
 
     def _initialise(self, f0, w0):
-        # High-pass and derivative states at the steady state of the first sample; the tilt
-        # low-pass at rest (module doc, *Initial state*). The cabin starts level, so the
-        # translational input is the same under either gravity mode.
-        d_x, _, a_x, _, t_x, _, tilt, tilt_rate = self._states
-        d_x[:] = self._deriv.steady_state(w0)
-        fw = np.empty(3)
-        transfer_point(f0, w0, np.zeros(3), self._r, fw)
-        soft = [soft_limit(float(u), float(lim)) for u, lim in
-                zip(np.concatenate([fw - [0.0, 0.0, self.params.gravity_m_s2], w0]), self._soft)]
-        a_x[:] = self._att.steady_state(np.concatenate([fw[:2], settled_rates(soft[3:])]))
-        a_x[:4] = 0.0   # the two tilt low-pass blocks come first
-        t_x[:] = self._trans.steady_state(np.array(soft[:3]))
-        tilt[:] = 0.0
-        tilt_rate[:] = 0.0
-
-    def _designs(self, stacks):
-        return tuple(stack + (s.C, s.D) for stack, s in
-                     zip(stacks, (self._deriv, self._att, self._trans)))
-
-    def _kernel(self, designs, index, dt_s, f, w, out):
-        offset = self._r - self._centre if self.params.pivot_mode == 'washout_point' else \
-            np.zeros(3)
-        washout_kernel(*designs, index, dt_s, f, w, self._r, offset, self._limits, self._soft,
-                       self._inertial, self._states, self._primed, out)
+        self._state = washout_initial_state(self._steady, self._copies(), f0, w0)
 
     def run(self, t, specific_force, angular_velocity):
         """Filter a block of samples, continuing from the current state.
@@ -734,13 +928,13 @@ class WashoutFilter:
         dt_ns = block_intervals(stamps, self._last_stamp_ns if self._primed else None)
         if not self._primed:
             self._initialise(f[0], w[0])
-        stacks = [c.stacks(dt_ns) for c in self._caches]
-        index = stacks[0][3]
-        out = np.empty((stamps.size, _N_OUT))
-        self._kernel(self._designs([st[:3] for st in stacks]), index, dt_ns * 1e-9, f, w, out)
+        keys, index = np.unique(dt_ns, return_inverse=True)
+        out = np.empty((stamps.size, 1, _N_OUT))
+        washout_kernel(self._banks(keys), index.astype(np.int64).reshape(-1), dt_ns * 1e-9, f,
+                       w, self._copies(), self._inertial, self._state, self._primed, out)
         self._primed = True
         self._last_stamp_ns = int(stamps[-1])
-        return WashoutOutput.from_block(out)
+        return WashoutOutput.from_block(out[:, 0])
 
     def step(self, stamp_ns, specific_force, angular_velocity):
         """One sample (the live node's path, same kernel as :meth:`run`).
@@ -778,16 +972,16 @@ class WashoutFilter:
         if not self._primed:
             self._initialise(f[0], w[0])
         if dt_ns != self._last_dt_ns:
-            self._step_designs = self._designs(
-                [(d.Phi[None], d.P[None], d.Q[None]) for d in
-                 (c.get(dt_ns) for c in self._caches)])
+            self._step_banks = self._banks([dt_ns])
             self._step_dt = np.array([dt_ns * 1e-9])
             self._last_dt_ns = dt_ns
-        out = np.empty((1, _N_OUT))
-        self._kernel(self._step_designs, _INDEX0, self._step_dt, f, w, out)
+        out = np.empty((1, 1, _N_OUT))
+        washout_kernel(self._step_banks, _INDEX0, self._step_dt, f, w, self._copies(),
+                       self._inertial, self._state, self._primed, out)
         self._primed = True
         self._last_stamp_ns = stamp_ns
-        return out[0]
+        return out[0, 0]
 
 
 _INDEX0 = np.zeros(1, dtype=np.int64)
+_MEMO_MAX = 256

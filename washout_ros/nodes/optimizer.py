@@ -435,7 +435,7 @@ def _search(node, params, config, settings, trajectories, evaluator):
                      f'{result.fun:.6g} against {common:.6g}): they are kept')
     tuned, position = fitness.candidate(settled.x)
     tuned_config = config_from_parameters({**params, **tuned})
-    figures = fitness.evaluate(settled.x[None])[1][0]
+    figures = None if fitness.position_only else fitness.figures(settled.x)
     interrupted = 'interrupt' in result.message.lower() or _INTERRUPTS.count > 0
     info = {'bags': bags, 'topic': o('topic'), 'mode': settings.mode, 'task': settings.task,
             'aggregate': o('aggregate'), 'params_files': o('params_file'),
