@@ -119,17 +119,22 @@ def test_two_dask_workers_give_the_in_process_result_exactly(params, lane):
 
     short = tuple(a[:600] for a in lane)      # 12 s at 50 Hz
     s = fitness_settings(params).replace(tune=('washout_position[2]', 'tilt.scale[1]'))
-    results = []
-    for workers in (1, 2):
-        with open_evaluator(workers) as evaluator:
-            assert evaluator.workers == workers
-            fit = TuningFitness(params, [short, lane], settings=s, evaluator=evaluator)
-            r = minimize(fit, fit.lower, fit.upper, swarm_size=6, max_iter=3, max_evals=30,
-                         seed=3)
-            results.append((r.x.copy(), r.fun, r.history_best.copy()))
-    assert np.array_equal(results[0][0], results[1][0])
-    assert results[0][1] == results[1][1]
-    assert np.array_equal(results[0][2], results[1][2])
+    # both paths: the compiled kernel (a task per bag) and the chain (a task per candidate
+    # and bag, the path of the MPC's parameters)
+    for swarm in (True, False):
+        results = []
+        for workers in (1, 2):
+            with open_evaluator(workers) as evaluator:
+                assert evaluator.workers == workers
+                fit = TuningFitness(params, [short, lane], settings=s, evaluator=evaluator)
+                assert fit.swarm
+                fit.swarm = swarm
+                r = minimize(fit, fit.lower, fit.upper, swarm_size=6, max_iter=3,
+                             max_evals=30, seed=3)
+                results.append((r.x.copy(), r.fun, r.history_best.copy()))
+        assert np.array_equal(results[0][0], results[1][0])
+        assert results[0][1] == results[1][1]
+        assert np.array_equal(results[0][2], results[1][2])
 
 
 def test_open_evaluator_refuses_what_cannot_run():
@@ -138,3 +143,37 @@ def test_open_evaluator_refuses_what_cannot_run():
     with pytest.raises(ConfigError, match='workers must be an integer >= 1'):
         with open_evaluator(0):
             pass
+
+
+@pytest.mark.parametrize('config_file, mode', [('washout.yaml', 'single'),
+                                               ('spaag.yaml', 'multi')])
+def test_the_compiled_kernel_scores_a_cotuning_as_the_chain_does(config_file, mode, lane):
+    # The classical filter's per-axis parameters go to the compiled kernel, each row its own
+    # (TuningFitness.swarm); it must give what one simulate() per candidate gives, terms,
+    # constraint figures and penalties, on several bags, soft limits included.
+    params = cfg.load_parameters(cfg.default_config_path().replace('washout.yaml',
+                                                                   config_file))
+    fig6 = make_scenario('fig6', 50.0)
+    s = fitness_settings(params).replace(tune=(
+        'washout_position', 'translation.scale', 'tilt.scale', 'tilt.max_rate_rad_s',
+        'rotation.cutoff_rad_s[2]', 'translation.limit_m_s2'))
+    fit = TuningFitness(params, [lane, (fig6.t, fig6.specific_force, fig6.angular_velocity)],
+                        mode=mode, settings=s)
+    assert fit.swarm and len(fit.labels) == 14
+    X = np.random.default_rng(2).uniform(fit.lower, fit.upper, (9, fit.lower.size))
+    X[0] = fit.reference_point
+    fast, fast_figures = fit.evaluate(X)
+    fit.swarm = False
+    slow, slow_figures = fit.evaluate(X)
+    assert_allclose(fast, slow, rtol=1e-9)
+    assert np.sum(slow > s.penalty_infeasible) >= 1       # a constraint bound somewhere
+    for a, b in zip(fast_figures, slow_figures):
+        for fa, fb in zip(a, b):
+            assert_allclose(fa['tilt_rate_rad_s'], fb['tilt_rate_rad_s'], rtol=1e-9)
+            assert fa['limited_share'] == fb['limited_share']
+
+
+def test_a_filter_the_bounds_cannot_build_is_refused(params, lane):
+    with pytest.raises(ConfigError, match='lower tuning bounds make an invalid filter'):
+        _fitness(params, lane, 'tilt.cutoff_rad_s',
+                 **{'lower': {'tilt.cutoff_rad_s': [0.0, 0.0]}})

@@ -419,3 +419,38 @@ def test_soft_limits_pass_each_input_through_l_tanh_u_over_l():
     # no limit is the linear filter itself
     assert_array_equal(WashoutFilter(base.replace(translation_limit=[0.0] * 3)).run(
         s.t, f, w).pose, WashoutFilter(base).run(s.t, f, w).pose)
+
+
+def test_copies_in_one_kernel_are_each_the_filter_alone():
+    # The swarm steps P copies of the washout together, each with its own position and
+    # per-axis parameters (washout_step); every copy must be exactly the filter with its
+    # parameters, run alone (P = 1), whatever the others are.
+    from washout_ros.core.washout import (
+        parameter_table, washout_banks, washout_copies, washout_initial_state,
+        washout_kernel, washout_steady)
+
+    rng = np.random.default_rng(4)
+    n = 400
+    t = np.arange(n) * 0.01
+    f = np.column_stack([np.sin(t), 0.5 * np.cos(2 * t), STANDARD_GRAVITY + 0.2 * np.sin(3 * t)])
+    w = np.column_stack([0.1 * np.sin(t), 0.05 * np.cos(t), 0.2 * np.sin(0.5 * t)])
+    base = WashoutParameters(translation_limit=[2.0, 0.0, 3.0], rotation_limit=[0.0, 0.3, 0.0])
+    centre = np.array([0.1, 0.0, -0.2])
+    params = [base.replace(translation_scale=rng.uniform(0.2, 1.0, 3),
+                           tilt_cutoff_rad_s=rng.uniform(1.0, 4.0, 2),
+                           tilt_max_rate_rad_s=rng.uniform(0.02, 0.08, 2),
+                           rotation_damping_ratio=rng.uniform(0.6, 1.5, 3),
+                           translation_limit=rng.uniform(0.5, 3.0, 3)) for _ in range(3)]
+    positions = rng.uniform(-1.0, 1.0, (3, 3))
+    table = {k: np.concatenate([parameter_table(p)[k] for p in params])
+             for k in parameter_table(base)}
+    copies = washout_copies(base, table, positions, centre)
+    state = washout_initial_state(washout_steady(base, table), copies, f[0], w[0])
+    out = np.empty((n, 3, 25))
+    washout_kernel(washout_banks(base, table, np.array([10_000_000])), np.zeros(n, np.int64),
+                   np.full(n, 0.01), f, w, copies, True, state, False, out)
+    for i, (p, r) in enumerate(zip(params, positions)):
+        alone = WashoutFilter(p, r, centre).run(t, f, w)
+        assert np.array_equal(out[:, i, 0:6], alone.pose)
+        assert np.array_equal(out[:, i, 6:12], alone.pose_rate)
+        assert np.array_equal(out[:, i, 21:23], alone.tilt)

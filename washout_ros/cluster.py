@@ -3,7 +3,12 @@
 :class:`DaskEvaluator` is an evaluator of :class:`washout_ros.core.tuning.TuningFitness`: it
 sends the bags' motion to every worker once (``Client.scatter(..., broadcast=True)``) and
 then one task per candidate and bag, :func:`washout_ros.core.tuning.evaluate_candidate`, the
-same function the in-process evaluator runs, gathered in the order submitted. The optimiser
+same function the in-process evaluator runs, gathered in the order submitted. Where the
+compiled kernel evaluates the candidates (the classical filter: the washout position and its
+per-axis parameters, :meth:`~washout_ros.core.tuning.TuningFitness.evaluate`), it sends the
+fitness (with its bags) once and then one task per bag for the whole batch,
+:func:`washout_ros.core.tuning.swarm_metrics`: a worker then runs every candidate of the
+batch on its bag, in lockstep over its cores. The optimiser
 stays in the calling process and sees the same values whatever runs them, so the same seed
 gives the same result with 1, 2 or 20 workers (a test checks 2 against in-process, exactly).
 
@@ -25,7 +30,7 @@ either, so a ROS user installs them with pip (README).
 from contextlib import contextmanager
 
 from washout_ros.core.errors import ConfigError
-from washout_ros.core.tuning import evaluate_candidate, InProcess
+from washout_ros.core.tuning import evaluate_candidate, InProcess, swarm_metrics
 
 __all__ = ['DaskEvaluator', 'open_evaluator']
 
@@ -36,6 +41,7 @@ class DaskEvaluator:
     def __init__(self, client):
         self.client = client
         self._sent = None        # (the trajectories list it was scattered from, futures)
+        self._fitness = None     # (the fitness it was scattered from, its future)
 
     @property
     def workers(self):
@@ -46,6 +52,14 @@ class DaskEvaluator:
             self._sent = (trajectories, self.client.scatter(list(trajectories), broadcast=True))
         futures = [[self.client.submit(evaluate_candidate, params, r, tr, names, pure=False)
                     for tr in self._sent[1]] for params, r in candidates]
+        return self.client.gather(futures)
+
+    def swarm(self, fitness, positions, table):
+        if self._fitness is None or self._fitness[0] is not fitness:
+            self._fitness = (fitness, self.client.scatter(fitness, broadcast=True))
+        futures = [self.client.submit(swarm_metrics, self._fitness[1], j, positions, table,
+                                      pure=False)
+                   for j in range(len(fitness.trajectories))]
         return self.client.gather(futures)
 
 

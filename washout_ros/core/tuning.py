@@ -57,7 +57,7 @@ from washout_ros.core.washout import parameter_table, TABLE_FIELDS
 
 __all__ = ['Variable', 'DEFAULT_BOUNDS', 'TUNABLE', 'variables', 'TuningFitness',
            'constraint_values', 'evaluate_candidate', 'InProcess', 'tilt_rate',
-           'rotation_excess']
+           'rotation_excess', 'swarm_metrics']
 
 DEG = math.pi / 180.0
 
@@ -237,13 +237,21 @@ def evaluate_candidate(params, r, trajectory, names):
             constraint_values(res, names, config.method))
 
 
+def swarm_metrics(fitness, trajectory, positions, table):
+    """Raw metrics and figures of a batch of rows on one trajectory by the compiled kernel
+    (:meth:`~washout_ros.core.fitness.WashoutFitness.raw_metrics`). A module-level function,
+    so that an evaluator can run it in another process."""
+    return fitness.raw_metrics(positions, trajectory, table)
+
+
 class InProcess:
     """The default evaluator: every candidate on every trajectory, here, in order.
 
     An evaluator is called with ``(candidates, trajectories, names)`` (candidates a list of
     ``(params, r)``) and returns ``results[candidate][trajectory]`` of
-    :func:`evaluate_candidate`; :class:`washout_ros.cluster.DaskEvaluator` runs the same
-    function on a Dask cluster.
+    :func:`evaluate_candidate`; its :meth:`swarm` takes a whole batch to the compiled kernel
+    and returns :func:`swarm_metrics` per trajectory. :class:`washout_ros.cluster.DaskEvaluator`
+    runs the same functions on a Dask cluster.
     """
 
     workers = 1
@@ -251,6 +259,10 @@ class InProcess:
     def __call__(self, candidates, trajectories, names):
         return [[evaluate_candidate(p, r, tr, names) for tr in trajectories]
                 for p, r in candidates]
+
+    def swarm(self, fitness, positions, table):
+        return [swarm_metrics(fitness, j, positions, table)
+                for j in range(len(fitness.trajectories))]
 
 
 class TuningFitness:
@@ -376,8 +388,8 @@ class TuningFitness:
         r = self._positions(X)
         values = np.empty((len(fit.trajectories), X.shape[0]))
         figures = [[None] * len(fit.trajectories) for _ in range(X.shape[0])]
-        for j, tr in enumerate(fit.trajectories):
-            raw = fit.raw_metrics(r, j, table)
+        for j, (tr, raw) in enumerate(zip(fit.trajectories,
+                                          self.evaluator.swarm(fit, r, table), strict=True)):
             total, _ = combine(raw, tr.common, self.settings, fit.mode, fit.names, fit.master,
                                self.config.platform.stroke_m)
             for i in range(X.shape[0]):
