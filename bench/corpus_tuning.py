@@ -27,10 +27,16 @@ import sys
 import tempfile
 import time
 
-import numpy as np
-
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
+
+# BLAS on one thread, before numpy loads it: the fitness's matrices are tiny, and OpenBLAS's idle
+# threads spin on the cores the swarm kernel needs (launcher.single_threaded_maths)
+from washout_ros.nodes.launcher import single_threaded_maths  # noqa: E402
+
+single_threaded_maths()
+
+import numpy as np  # noqa: E402
 
 from washout_ros.bag import read_imu  # noqa: E402
 from washout_ros.cluster import open_evaluator  # noqa: E402

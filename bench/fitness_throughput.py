@@ -18,12 +18,13 @@ All three are checked to agree (largest relative difference printed; must be bel
 swarm is timed after a warm-up of at least 0.5 s of calls (the first calls after the set-up
 run while numpy's BLAS threads still spin, about 2.5 times slower); best of ``--repeats``.
 
-Target (issue): >= 5,000 evaluations/s at 100 Hz and >= 500/s at 1 kHz, single occupant.
+Target (issue 5): >= 5,000 evaluations/s at 100 Hz and >= 500/s at 1 kHz, single occupant.
 
 Then co-tuning (the washout position with the translational scales and the tilt gains,
-:class:`~washout_ros.core.tuning.TuningFitness`): one ``simulate()`` per candidate, in this
-process (``cotune_100hz_evals_s``, ``cotune_1khz_evals_s``; issue 12's target, 4,000/s and
-400/s, needs the swarm kernel to take per-particle filter parameters, which it does not).
+:class:`~washout_ros.core.tuning.TuningFitness`, 8 coordinates): the same swarm kernel, each
+particle with its own filter parameters (``cotune_100hz_evals_s``, ``cotune_1khz_evals_s``;
+issue 12's target, 4,000/s and 400/s), against one ``simulate()`` per candidate
+(``cotune_ratio_simulate_100hz``), checked to agree like the others.
 
 The washout runs as configured (``gravity_mode 'reid_nahon'`` by default, whose translational
 channel the swarm runs per particle); ``--gravity-mode paper`` measures the paper's linear form
@@ -43,11 +44,17 @@ import sys
 import time
 from types import SimpleNamespace
 
-import numba
-import numpy as np
-
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
+
+# BLAS on one thread, before numpy loads it: the fitness's matrices are tiny, and OpenBLAS's idle
+# threads spin on the cores the swarm kernel needs (launcher.single_threaded_maths)
+from washout_ros.nodes.launcher import single_threaded_maths  # noqa: E402
+
+single_threaded_maths()
+
+import numba  # noqa: E402
+import numpy as np  # noqa: E402
 
 from washout_ros.core import config as cfg  # noqa: E402
 from washout_ros.core.chain import load_config  # noqa: E402
@@ -131,10 +138,12 @@ def measure(config_name, mode, rate_hz, repeats, reference_particles, gravity_mo
     return fast_rate, step_rate, slow_rate, err
 
 
-def measure_cotune(rate_hz):
+def measure_cotune(rate_hz, repeats):
     """Co-tuning (:class:`~washout_ros.core.tuning.TuningFitness`, the washout position with
-    the translational scales and the tilt gains): one ``simulate()`` per candidate in this
-    process, the path co-tuning takes; its evaluations per second."""
+    the translational scales and the tilt gains, 8 coordinates): the compiled swarm kernel,
+    each particle with its own filter parameters, against one ``simulate()`` per candidate
+    (the chain, the path of the MPC's parameters), in this process. Returns ``(swarm rate,
+    chain rate, largest relative difference)``."""
     params = cfg.load_parameters(default_config_path())
     settings = fitness_settings(params).replace(
         tune=('washout_position', 'translation.scale', 'tilt.scale'))
@@ -142,13 +151,25 @@ def measure_cotune(rate_hz):
     fit = TuningFitness(params, [(sc.t, sc.specific_force, sc.angular_velocity)],
                         settings=settings)
     X = np.random.default_rng(0).uniform(fit.lower, fit.upper, (SWARM, fit.lower.size))
-    fit(X[:2])
     t0 = time.perf_counter()
-    fit(X)
-    rate = SWARM / (time.perf_counter() - t0)
-    print(f'co-tuning {len(fit.labels)} coordinates {rate_hz:6.0f} Hz: {rate:7.1f} evals/s '
-          '(one simulate() per candidate, in this process; --workers N spreads them)')
-    return rate
+    while time.perf_counter() - t0 < 0.5:      # compile, then warm up
+        fast = fit(X)
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fast = fit(X)
+        times.append(time.perf_counter() - t0)
+    fast_rate = SWARM / min(times)
+    fit.swarm = False
+    n_slow = 6 if rate_hz < 500 else 2
+    t0 = time.perf_counter()
+    slow = fit(X[:n_slow])
+    slow_rate = n_slow / (time.perf_counter() - t0)
+    err = float(np.max(np.abs(fast[:n_slow] - slow) / np.abs(slow)))
+    print(f'co-tuning {len(fit.labels)} coordinates {rate_hz:6.0f} Hz: swarm {fast_rate:7.0f} '
+          f'evals/s, simulate() {slow_rate:6.1f} evals/s (ratio {fast_rate / slow_rate:4.0f}), '
+          f'max rel diff {err:.1e}')
+    return fast_rate, slow_rate, err
 
 
 def main(argv=None):
@@ -164,8 +185,9 @@ def main(argv=None):
         for rate in (100.0, 1000.0):
             out[mode, rate] = measure(name, mode, rate, args.repeats,
                                       10 if rate < 500 else 3, args.gravity_mode)
-    cotune = {rate: measure_cotune(rate) for rate in (100.0, 1000.0)}
-    worst = max(v[3] for v in out.values())
+    cotune = {rate: measure_cotune(rate, args.repeats if rate < 500 else 3)
+              for rate in (100.0, 1000.0)}
+    worst = max([v[3] for v in out.values()] + [v[2] for v in cotune.values()])
     ok = out['single', 100.0][0] >= 5000 and out['single', 1000.0][0] >= 500
     print()
     pairs = [f'single_100hz_evals_s={out["single", 100.0][0]:.0f}',
@@ -176,8 +198,9 @@ def main(argv=None):
              f'ratio_per_sample_1khz={out["single", 1000.0][0] / out["single", 1000.0][1]:.0f}',
              f'ratio_simulate_100hz={out["single", 100.0][0] / out["single", 100.0][2]:.0f}',
              f'max_rel_diff={worst:.1e}', f'target_met={ok}', f'values_agree={worst < 1e-9}',
-             f'cotune_100hz_evals_s={cotune[100.0]:.0f}',
-             f'cotune_1khz_evals_s={cotune[1000.0]:.0f}']
+             f'cotune_100hz_evals_s={cotune[100.0][0]:.0f}',
+             f'cotune_1khz_evals_s={cotune[1000.0][0]:.0f}',
+             f'cotune_ratio_simulate_100hz={cotune[100.0][0] / cotune[100.0][1]:.0f}']
     print(' '.join(pairs))
     return 0 if worst < 1e-9 else 1
 

@@ -33,11 +33,18 @@ import os
 import sys
 import time
 
-import numpy as np
 import scipy.optimize
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
+
+# BLAS on one thread, before numpy loads it: the fitness's matrices are tiny, and OpenBLAS's idle
+# threads spin on the cores the swarm kernel needs (launcher.single_threaded_maths)
+from washout_ros.nodes.launcher import single_threaded_maths  # noqa: E402
+
+single_threaded_maths()
+
+import numpy as np  # noqa: E402
 
 # the budget-enforcing wrapper is the synthetic benchmark's (same folder, on sys.path[0])
 from optimisers_synthetic import Counted  # noqa: E402

@@ -64,35 +64,30 @@ Speed
 -----
 The vehicle side (each occupant's perception in the vehicle) and the common-position reference
 do not depend on ``r_w``: one :func:`~washout_ros.core.chain.simulate` per trajectory at set-up.
-Eq. 5 is linear in ``r_w`` and so is the washout's attitude channel (the tilt low-pass and the
-rotational high-pass, ``washout.attitude_system``), so its outputs are ``y(r) = y_0 + Y r``:
-four runs of the washout's own discrete system (``lti.ss_run``, from the states
-``WashoutFilter._initialise`` sets) at set-up, three multiply-adds per output and sample per
-particle after. The same holds for the translational channel's displacement under
-``gravity_mode 'paper'`` (its input is the transferred specific force itself). Under
-``'reid_nahon'`` (the default) its input is that force rotated by the cabin's commanded
-attitude, which is not linear in ``r_w``: then only the transferred force is precomputed
-(``f + M r``), and the channel (``washout.translation_system``, through its own discretisation
-cache, from the steady state of the first sample) runs per particle in the kernel.
 
-The non-linear rest runs compiled in one pass over the samples that stores nothing per sample,
-in lockstep over one chunk of particles per core (numba ``prange``). Per particle and sample,
-scalar: the tilt coordination with its own tilt and tilt-rate state (``washout.tilt_update``:
-clip, rate and acceleration limits), the rotation of the commanded attitude and, under
-``'reid_nahon'``, the translational input (``washout.rotate_zyx``); the motion-reference-point
-shift (``pivot_mode 'washout_point'``; none under ``'paper'``; re-coded from
-``washout.washout_kernel``, checked equal to the filter in the tests) and the steps of
-``platform.limit_run``. The sines and cosines of the commanded angles serve the translational
-input, the shift, the kinematics and, when the limits did not cut, the head motion. For the
-whole chunk at once: the translational channel (``'reid_nahon'``), ``perception
-.head_motion_kernel``'s arithmetic and the vestibular model, as banks of single-input blocks
-(the innermost loop runs over particles, so it vectorises; per block, the recursion is
+The rest runs compiled in one pass over the samples that stores nothing per sample, in lockstep
+over one chunk of particles per core (numba ``prange``). The washout is the filter's own kernel:
+:func:`~washout_ros.core.washout.washout_step`, which steps P copies of the washout at once,
+each with its own washout position and, when the filter is co-tuned
+(:mod:`~washout_ros.core.tuning`), its own per-axis parameters (banks of single-input blocks,
+``lti.bank``, designed for every particle by one stacked discretisation,
+``washout.washout_banks``; the copies innermost, so the banks vectorise). The filter itself is
+the case P = 1, so nothing here re-codes it. Then, per particle, the steps of
+``platform.limit_run`` (the commanded attitude's sines and cosines, which the washout step
+leaves behind, serve the kinematics and, when the limits did not cut, the head motion), and
+for the whole chunk at once ``perception.head_motion_kernel``'s arithmetic and the vestibular
+model, as banks of single-input blocks with shared coefficients (the recursion is
 ``lti.foh_sample``'s term for term and the zero entries of the full matrices contribute exact
 zeros, so the result is that of ``ss_run`` on them, checked bit for bit in the tests), and the
 metrics. With ``angular_weight`` 0 (the default) the simulator's body rates and semicircular
-canals feed nothing and are left out. The per-particle translational channel costs about 10 %
-of the swarm's throughput against ``'paper'`` (CPU time of one thread on fig6, 100 Hz and
-1 kHz, single and multi-occupant; ``bench/fitness_throughput.py --gravity-mode paper``).
+canals feed nothing and are left out.
+
+Measured by ``bench/fitness_throughput.py`` against the landed code of the previous version,
+which precomputed the washout's linear responses in ``r_w`` and re-coded its non-linear steps
+here: the position-only fitness runs 13-19 % slower (single occupant, 100 Hz and 1 kHz; the
+attitude channel now runs per particle instead of three multiply-adds per output), and the
+co-tuning of the filter 30 times faster than one ``simulate()`` per candidate, which it needed
+before.
 """
 
 from dataclasses import dataclass, field, fields, replace

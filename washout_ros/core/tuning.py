@@ -33,12 +33,16 @@ default in) for the classical parameters and the cabin
 (:meth:`~washout_ros.core.fitness.FitnessSettings.box`) for the washout position. MPC
 parameters have no default bounds: give them.
 
-Speed: one ``simulate()`` per candidate and trajectory (about 9 ms for 20 s at 100 Hz on this
-machine's cores; with the rest, 80 evaluations/s per core), against thousands per second for
-the washout position alone (its compiled kernel,
-:class:`~washout_ros.core.fitness.WashoutFitness`), which :class:`TuningFitness` uses when only
-``washout_position`` is tuned. An evaluator spreads the candidates of a batch over a Dask
-cluster (:mod:`washout_ros.cluster`; ``optimizer --workers N`` or ``--scheduler ADDRESS``).
+Speed: the classical filter's per-axis parameters (any of
+:data:`~washout_ros.core.washout.TABLE_FIELDS`, with or without the washout position) go to
+the compiled swarm kernel of :class:`~washout_ros.core.fitness.WashoutFitness`, each row with its
+own filter (:attr:`TuningFitness.swarm`; 3,082 evaluations/s on fig6, 20 s at 100 Hz, on this
+2-core machine, 30 times one ``simulate()`` per candidate: ``bench/fitness_throughput.py``).
+Everything else (the MPC's parameters, the shared scalars, the false-cue constraint, which needs
+the chain's perception) runs one :func:`~washout_ros.core.chain.simulate` per candidate and
+trajectory (about 10 ms for 20 s at 100 Hz here). An evaluator spreads either over a Dask
+cluster (:mod:`washout_ros.cluster`; ``optimizer --workers N`` or ``--scheduler ADDRESS``): a
+task per bag for a batch on the kernel, a task per candidate and bag on the chain.
 """
 
 from dataclasses import dataclass

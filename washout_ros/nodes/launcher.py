@@ -14,7 +14,11 @@ thread (:func:`single_threaded_maths`) before numpy is imported: the control pat
 are 2x2 to 14x14, where BLAS threads only cost. With OpenBLAS' default of a thread per core, a
 new sample interval's ``expm`` in ``washout_filter`` took a median 1.8 ms and up to 48 ms on a
 loaded 2-core machine (the threads wait for cores the other nodes hold), against 0.17 ms
-median on one thread: the largest stall of ``bench/soak.py``. A value the user has set is kept.
+median on one thread: the largest stall of ``bench/soak.py``. The ``optimizer`` too: its
+matrices are as small, and the swarm kernel (numba's threads, one per core) is what needs the
+cores; OpenBLAS' threads, woken by the design's ``expm`` of every co-tuning batch, spin on them
+after (co-tuning 1,885 against 3,175 evaluations/s with BLAS on one thread, on this 2-core
+machine). A value the user has set is kept.
 
 Every entry point prints the stacks of all its Python threads on SIGUSR1 (:mod:`faulthandler`),
 to see where a process that does not stop is waiting.
@@ -103,5 +107,6 @@ def washout_recorder():
 
 def optimizer():
     _catch()
+    single_threaded_maths()
     from washout_ros.nodes.optimizer import main
     return main()
