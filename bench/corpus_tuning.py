@@ -18,7 +18,8 @@ worst ratios of training and held-out bags, and the wall times. Ends with one li
 ``train_worst_ratio_default``, ``train_worst_ratio_cotuned``, ``max_tilt_rate_deg_s``,
 ``max_limited_share``, ``wall_s_1_worker``, ``wall_s_2_workers``, ``same_result``.
 
-Run: ``python bench/corpus_tuning.py [--evals 1000]`` (several minutes on 2 cores).
+Run: ``python bench/corpus_tuning.py [--evals 1000] [--tune NAME ...]`` (about two minutes on
+2 cores at 1,000 evaluations).
 """
 
 import argparse
@@ -99,10 +100,17 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--evals', type=int, default=1000)
     parser.add_argument('--rate-hz', type=float, default=100.0)
+    parser.add_argument('--tune', action='append', metavar='NAME',
+                        help="tune these instead of config/cotune.yaml's optimizer.tune "
+                             '(repeat it)')
     args = parser.parse_args(argv)
     params = cfg.load_parameters(cfg.default_config_path())
     params.update(cfg.load_parameters(cfg.default_config_path('cotune.yaml')))
-    settings = fitness_settings(params).replace(max_evals=args.evals)
+    # the evaluations are the budget (not the iterations)
+    settings = fitness_settings(params).replace(max_evals=args.evals,
+                                                max_iter=max(50, args.evals))
+    if args.tune:
+        settings = settings.replace(tune=tuple(args.tune))
     with tempfile.TemporaryDirectory() as folder:
         names = write_corpus(folder, args.rate_hz)
         train, held = read(names['train']), read(names['held_out'])

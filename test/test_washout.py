@@ -426,8 +426,13 @@ def test_copies_in_one_kernel_are_each_the_filter_alone():
     # per-axis parameters (washout_step); every copy must be exactly the filter with its
     # parameters, run alone (P = 1), whatever the others are.
     from washout_ros.core.washout import (
-        parameter_table, washout_banks, washout_copies, washout_initial_state,
-        washout_kernel, washout_steady)
+        parameter_table,
+        washout_banks,
+        washout_copies,
+        washout_initial_state,
+        washout_kernel,
+        washout_steady,
+    )
 
     rng = np.random.default_rng(4)
     n = 400

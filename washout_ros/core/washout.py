@@ -76,7 +76,12 @@ Discretisation
     irregular stamps are handled exactly.
 
 Streaming (:meth:`WashoutFilter.step`) and batch (:meth:`WashoutFilter.run`) run one compiled
-kernel, :func:`washout_kernel`, so they agree bit for bit.
+kernel, :func:`washout_kernel`, so they agree bit for bit. It steps P copies of the washout at
+once (:func:`washout_step`), each with its own washout position and per-axis parameters
+(:data:`TABLE_FIELDS`): the filter is the case P = 1, the optimiser's swarm
+(:mod:`~washout_ros.core.fitness`) the case of one copy per particle. The design is a pure
+function from parameters to coefficients (:func:`washout_banks`, banks of single-input blocks
+discretised for every copy at once), the state explicit (:func:`washout_initial_state`).
 """
 
 from collections import OrderedDict
