@@ -1041,9 +1041,9 @@ class WashoutFitness:
         n = X.shape[0]
         p = self.config.washout
         if table is None:
+            # the configured filter: its banks are every row's (lti.bank's shared copies)
             table = {k: np.repeat(v, n, axis=0) for k, v in self._base_table.items()}
-            banks = (tr.banks[0],) + tuple(tuple(np.repeat(a, n, axis=-1) for a in b[:5])
-                                           + b[5:] for b in tr.banks[1:])
+            banks = tr.banks
             steady = (self._base_steady[0],) + tuple(np.repeat(a, n, axis=-1)
                                                      for a in self._base_steady[1:])
         else:
@@ -1052,7 +1052,8 @@ class WashoutFitness:
         copies = washout_copies(p, table, X, self.common_position_m)
         wstate = washout_initial_state(steady, copies, tr.f[0], tr.w[0])
         # One lockstep chunk of rows per thread, the last padded with copies of its last row;
-        # the derivative (banks[0], states 0-1) is one for all rows: every chunk gets it.
+        # a bank its rows share (last axis 1) and the derivative's state (states 0-1, one for
+        # all rows) go whole to every chunk.
         chunks = max(1, min(n, numba.get_num_threads()))
         size = -(-n // chunks)
 
@@ -1062,8 +1063,8 @@ class WashoutFitness:
             return _split(a, chunks, size, axis)
 
         out = np.empty((chunks, size, _N_FIXED + _N_HEAD * len(self.names)))
-        _swarm(*(tuple(per_row(a, -1, g == 0) for a in b[:5]) + b[5:]
-                 for g, b in enumerate(banks)),
+        _swarm(*(tuple(per_row(a, -1, b[0].shape[-1] == 1) for a in b[:5]) + b[5:]
+                 for b in banks),
                tuple(per_row(a, 0) for a in copies), p.gravity_mode == 'reid_nahon',
                tuple(per_row(a, -1 if i < 6 else 0, i < 2) for i, a in enumerate(wstate)),
                *tr.arrays, out)

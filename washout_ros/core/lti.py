@@ -188,21 +188,23 @@ def bank(a, b, c, d, inputs, outputs, dt_ns, method='foh'):
     ``a`` (G, P, nb, nb), ``b`` (G, P, nb), ``c`` (G, P, no, nb), ``d`` (G, P, no): each block's
     continuous matrices per copy (zero-padded to ``nb`` states and ``no`` outputs);
     ``inputs`` (G,) the input row feeding each block, ``outputs`` (G, no) the output row of
-    each of its outputs (-1: none). Returns ``(phi (G, K, nb, nb, P), p, q (G, K, nb, P),
-    c (G, no, nb, P), d (G, no, P), inputs, outputs)``. A block-diagonal system is its blocks
+    each of its outputs (-1: none). Returns ``(phi (G, K, nb, nb, Pc), p, q (G, K, nb, Pc),
+    c (G, no, nb, Pc), d (G, no, Pc), inputs, outputs)``, ``Pc`` P or, where every copy has
+    the same matrices, 1 (discretised once, shared). A block-diagonal system is its blocks
     side by side, so this is the same filter as :func:`discretize` of the whole system (to
     rounding), computed for every copy at once.
     """
-    a = np.asarray(a, dtype=float)
-    b = np.asarray(b, dtype=float)
+    a, b, c, d = (np.asarray(m, dtype=float) for m in (a, b, c, d))
+    if all(np.array_equal(m, np.broadcast_to(m[:, :1], m.shape)) for m in (a, b, c, d)):
+        a, b, c, d = a[:, :1], b[:, :1], c[:, :1], d[:, :1]
     h = np.asarray(dt_ns, dtype=np.int64) * 1e-9
     phi, p, q = discrete_matrices(a[:, :, None], b[:, :, None, :, None], h[None, None, :],
                                   method)
     return (np.ascontiguousarray(phi.transpose(0, 2, 3, 4, 1)),
             np.ascontiguousarray(p[..., 0].transpose(0, 2, 3, 1)),
             np.ascontiguousarray(q[..., 0].transpose(0, 2, 3, 1)),
-            np.ascontiguousarray(np.asarray(c, dtype=float).transpose(0, 2, 3, 1)),
-            np.ascontiguousarray(np.asarray(d, dtype=float).transpose(0, 2, 1)),
+            np.ascontiguousarray(c.transpose(0, 2, 3, 1)),
+            np.ascontiguousarray(d.transpose(0, 2, 1)),
             np.ascontiguousarray(inputs, dtype=np.int64),
             np.ascontiguousarray(outputs, dtype=np.int64))
 
@@ -220,6 +222,87 @@ def bank_state(n_blocks, n_states, n_copies):
 
 
 @numba.njit(cache=True, inline='always')
+def _bank_step_shared(b, j, u, xs, ups, propagate, y):
+    # bank_step for copies that share their coefficients (the last axis 1): each block's are
+    # read into scalars once, the same recursion, term for term
+    phi, p, q, c, d, inputs, outputs = b
+    nb = phi.shape[2]
+    no = outputs.shape[1]
+    n_p = u.shape[1]
+    for g in range(phi.shape[0]):
+        i_in = inputs[g]
+        o0 = outputs[g, 0]
+        o1 = outputs[g, 1] if no > 1 else -1
+        o2 = outputs[g, 2] if no > 2 else -1
+        if nb == 1:
+            f00, p0, q0 = phi[g, j, 0, 0, 0], p[g, j, 0, 0], q[g, j, 0, 0]
+            c00, d0 = c[g, 0, 0, 0], d[g, 0, 0]
+            for k in range(n_p):
+                ub = u[i_in, k]
+                x0 = xs[g, 0, k]
+                if propagate:
+                    x0 = 0.0 + f00 * x0 + (p0 * ups[g, k] + q0 * ub)
+                    xs[g, 0, k] = x0
+                if o0 >= 0:
+                    y[o0, k] = 0.0 + c00 * x0 + d0 * ub
+                ups[g, k] = ub
+        elif nb == 2:
+            f00, f01 = phi[g, j, 0, 0, 0], phi[g, j, 0, 1, 0]
+            f10, f11 = phi[g, j, 1, 0, 0], phi[g, j, 1, 1, 0]
+            p0, q0, p1, q1 = p[g, j, 0, 0], q[g, j, 0, 0], p[g, j, 1, 0], q[g, j, 1, 0]
+            c00, c01, d0 = c[g, 0, 0, 0], c[g, 0, 1, 0], d[g, 0, 0]
+            c10 = c[g, 1, 0, 0] if no > 1 else 0.0
+            c11 = c[g, 1, 1, 0] if no > 1 else 0.0
+            d1 = d[g, 1, 0] if no > 1 else 0.0
+            for k in range(n_p):
+                ub = u[i_in, k]
+                x0, x1 = xs[g, 0, k], xs[g, 1, k]
+                if propagate:
+                    up = ups[g, k]
+                    n0 = 0.0 + f00 * x0 + f01 * x1 + (p0 * up + q0 * ub)
+                    n1 = 0.0 + f10 * x0 + f11 * x1 + (p1 * up + q1 * ub)
+                    x0, x1 = n0, n1
+                    xs[g, 0, k], xs[g, 1, k] = x0, x1
+                if o0 >= 0:
+                    y[o0, k] = 0.0 + c00 * x0 + c01 * x1 + d0 * ub
+                if o1 >= 0:
+                    y[o1, k] = 0.0 + c10 * x0 + c11 * x1 + d1 * ub
+                ups[g, k] = ub
+        else:
+            f00, f01, f02 = phi[g, j, 0, 0, 0], phi[g, j, 0, 1, 0], phi[g, j, 0, 2, 0]
+            f10, f11, f12 = phi[g, j, 1, 0, 0], phi[g, j, 1, 1, 0], phi[g, j, 1, 2, 0]
+            f20, f21, f22 = phi[g, j, 2, 0, 0], phi[g, j, 2, 1, 0], phi[g, j, 2, 2, 0]
+            p0, q0, p1, q1 = p[g, j, 0, 0], q[g, j, 0, 0], p[g, j, 1, 0], q[g, j, 1, 0]
+            p2, q2 = p[g, j, 2, 0], q[g, j, 2, 0]
+            c00, c01, c02, d0 = c[g, 0, 0, 0], c[g, 0, 1, 0], c[g, 0, 2, 0], d[g, 0, 0]
+            c10 = c[g, 1, 0, 0] if no > 1 else 0.0
+            c11 = c[g, 1, 1, 0] if no > 1 else 0.0
+            c12 = c[g, 1, 2, 0] if no > 1 else 0.0
+            d1 = d[g, 1, 0] if no > 1 else 0.0
+            c20 = c[g, 2, 0, 0] if no > 2 else 0.0
+            c21 = c[g, 2, 1, 0] if no > 2 else 0.0
+            c22 = c[g, 2, 2, 0] if no > 2 else 0.0
+            d2 = d[g, 2, 0] if no > 2 else 0.0
+            for k in range(n_p):
+                ub = u[i_in, k]
+                x0, x1, x2 = xs[g, 0, k], xs[g, 1, k], xs[g, 2, k]
+                if propagate:
+                    up = ups[g, k]
+                    n0 = 0.0 + f00 * x0 + f01 * x1 + f02 * x2 + (p0 * up + q0 * ub)
+                    n1 = 0.0 + f10 * x0 + f11 * x1 + f12 * x2 + (p1 * up + q1 * ub)
+                    n2 = 0.0 + f20 * x0 + f21 * x1 + f22 * x2 + (p2 * up + q2 * ub)
+                    x0, x1, x2 = n0, n1, n2
+                    xs[g, 0, k], xs[g, 1, k], xs[g, 2, k] = x0, x1, x2
+                if o0 >= 0:
+                    y[o0, k] = 0.0 + c00 * x0 + c01 * x1 + c02 * x2 + d0 * ub
+                if o1 >= 0:
+                    y[o1, k] = 0.0 + c10 * x0 + c11 * x1 + c12 * x2 + d1 * ub
+                if o2 >= 0:
+                    y[o2, k] = 0.0 + c20 * x0 + c21 * x1 + c22 * x2 + d2 * ub
+                ups[g, k] = ub
+
+
+@numba.njit(cache=True, inline='always')
 def bank_step(b, j, u, xs, ups, propagate, y):
     """One sample of a bank (:func:`bank`) for its P copies, in place.
 
@@ -227,8 +310,12 @@ def bank_step(b, j, u, xs, ups, propagate, y):
     and ``ups`` (G, P) the states and previous inputs (updated), ``y`` (p, P) receives the
     outputs. The recursion is :func:`foh_sample`'s, term for term in its order (the zero
     entries of the full matrices add exact zeros), written out per block size (1-3 states,
-    1-3 outputs) with the copies innermost, so that it vectorises over them.
+    1-3 outputs) with the copies innermost, so that it vectorises over them. Coefficients with
+    a last axis of 1 are every copy's (a bank whose copies share them, :func:`bank`).
     """
+    if b[0].shape[4] == 1 and u.shape[1] > 1:
+        _bank_step_shared(b, j, u, xs, ups, propagate, y)
+        return
     phi, p, q, c, d, inputs, outputs = b
     nb = phi.shape[2]
     no = outputs.shape[1]
