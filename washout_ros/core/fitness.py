@@ -84,10 +84,9 @@ canals feed nothing and are left out.
 
 Measured by ``bench/fitness_throughput.py`` against the landed code of the previous version,
 which precomputed the washout's linear responses in ``r_w`` and re-coded its non-linear steps
-here: the position-only fitness runs 13-19 % slower (single occupant, 100 Hz and 1 kHz; the
-attitude channel now runs per particle instead of three multiply-adds per output), and the
-co-tuning of the filter 30 times faster than one ``simulate()`` per candidate, which it needed
-before.
+here: the position-only fitness runs 8-15 % slower (the attitude channel now runs per particle
+instead of three multiply-adds per output), and the co-tuning of the filter 30 times faster
+than one ``simulate()`` per candidate, which it needed before (README, *Speed*).
 """
 
 from dataclasses import dataclass, field, fields, replace

@@ -197,12 +197,24 @@ def bank(a, b, c, d, inputs, outputs, dt_ns, method='foh'):
     a, b, c, d = (np.asarray(m, dtype=float) for m in (a, b, c, d))
     if all(np.array_equal(m, np.broadcast_to(m[:, :1], m.shape)) for m in (a, b, c, d)):
         a, b, c, d = a[:, :1], b[:, :1], c[:, :1], d[:, :1]
+    g_count, n_p, nb = a.shape[:3]
     h = np.asarray(dt_ns, dtype=np.int64) * 1e-9
-    phi, p, q = discrete_matrices(a[:, :, None], b[:, :, None, :, None], h[None, None, :],
-                                  method)
+    # The matrices depend on A alone and B enters linearly (P = P_I B, Q = Q_I B with the
+    # matrices of B = I): one exponential per distinct A, so that a swarm whose copies differ
+    # in their gains only costs one per block.
+    distinct, which = np.unique(a.reshape(g_count * n_p, nb * nb), axis=0, return_inverse=True)
+    eye = np.broadcast_to(np.eye(nb), (distinct.shape[0], 1, nb, nb))
+    phi_i, p_i, q_i = discrete_matrices(distinct.reshape(-1, 1, nb, nb), eye, h[None, :],
+                                        method)
+    which = which.reshape(-1)
+    shape = (g_count, n_p, h.size, nb, nb)
+    phi = phi_i[which].reshape(shape)
+    bb = b[:, :, None, None, :]
+    p = (p_i[which].reshape(shape) * bb).sum(axis=-1)
+    q = (q_i[which].reshape(shape) * bb).sum(axis=-1)
     return (np.ascontiguousarray(phi.transpose(0, 2, 3, 4, 1)),
-            np.ascontiguousarray(p[..., 0].transpose(0, 2, 3, 1)),
-            np.ascontiguousarray(q[..., 0].transpose(0, 2, 3, 1)),
+            np.ascontiguousarray(p.transpose(0, 2, 3, 1)),
+            np.ascontiguousarray(q.transpose(0, 2, 3, 1)),
             np.ascontiguousarray(c.transpose(0, 2, 3, 1)),
             np.ascontiguousarray(d.transpose(0, 2, 1)),
             np.ascontiguousarray(inputs, dtype=np.int64),

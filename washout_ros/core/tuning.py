@@ -36,8 +36,8 @@ parameters have no default bounds: give them.
 Speed: the classical filter's per-axis parameters (any of
 :data:`~washout_ros.core.washout.TABLE_FIELDS`, with or without the washout position) go to
 the compiled swarm kernel of :class:`~washout_ros.core.fitness.WashoutFitness`, each row with its
-own filter (:attr:`TuningFitness.swarm`; 3,082 evaluations/s on fig6, 20 s at 100 Hz, on this
-2-core machine, 30 times one ``simulate()`` per candidate: ``bench/fitness_throughput.py``).
+own filter (:attr:`TuningFitness.swarm`; about 3,000 evaluations/s on fig6, 20 s at 100 Hz, on
+this 2-core machine, 30 times one ``simulate()`` per candidate: ``bench/fitness_throughput.py``).
 Everything else (the MPC's parameters, the shared scalars, the false-cue constraint, which needs
 the chain's perception) runs one :func:`~washout_ros.core.chain.simulate` per candidate and
 trajectory (about 10 ms for 20 s at 100 Hz here). An evaluator spreads either over a Dask
