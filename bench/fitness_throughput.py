@@ -26,11 +26,12 @@ particle with its own filter parameters (``cotune_100hz_evals_s``, ``cotune_1khz
 issue 12's target, 4,000/s and 400/s), against one ``simulate()`` per candidate
 (``cotune_ratio_simulate_100hz``), checked to agree like the others.
 
-The washout runs as configured (``gravity_mode 'reid_nahon'`` by default, whose translational
-channel the swarm runs per particle); ``--gravity-mode paper`` measures the paper's linear form
-instead (the whole translation precomputed), which shows what the per-particle channel costs.
+The washout runs as configured (``gravity_mode 'reid_nahon'`` by default); ``--gravity-mode
+paper`` measures the paper's form instead (the same kernel, the translational input not rotated).
 Throughput depends on the machine and its load: compare against other code in the same session
 (e.g. the landed commit, from its own tree with its own ``PYTHONPATH``), not across sessions.
+This script runs BLAS on one thread (as the ``optimizer`` does); give older code
+``OPENBLAS_NUM_THREADS=1`` to compare like with like.
 
 Run: ``python bench/fitness_throughput.py [--repeats 20] [--gravity-mode paper]`` from the
 package root (about half a minute, most of it the per-sample baseline at 1 kHz). Ends with one

@@ -6,10 +6,13 @@ chosen parameters (``optimizer.tune``: ROS parameter names, each array parameter
 axis, or one axis with ``name[i]``): ``washout_position`` and any of the classical washout's
 (:data:`~washout_ros.core.config.WASHOUT_PARAMETER_NAMES`) or the MPC's
 (:data:`~washout_ros.core.config.MPC_PARAMETER_NAMES`) parameters. A candidate is the
-configuration's parameters with these values put in, built by the same
-:func:`~washout_ros.core.chain.config_from_parameters` the nodes' parameter files go through,
-and evaluated by the same :func:`~washout_ros.core.chain.simulate` the replay runs (one chain:
-no copy of the filter here), then scored by the same terms as the washout position alone
+configuration's parameters with these values put in, evaluated by the filter's own kernel (one
+chain: no copy of the filter here). The classical washout's per-axis parameters go, a row per
+particle, to the swarm kernel of :class:`~washout_ros.core.fitness.WashoutFitness`
+(``washout.washout_step`` for P copies, of which the live filter is P = 1); the rest is built
+by the same :func:`~washout_ros.core.chain.config_from_parameters` the nodes' parameter files
+go through and run by the same :func:`~washout_ros.core.chain.simulate` the replay runs (see
+*Speed*). Either is scored by the same terms as the washout position alone
 (:func:`~washout_ros.core.fitness.combine`, each normalised at the common position with the
 configured parameters), plus constraints.
 
@@ -366,7 +369,7 @@ class TuningFitness:
                                   f'change optimizer.{side}.<name>') from None
 
     def _table(self, X):
-        """The rows' washout parameters (``washout.parameter_table``, n rows) and positions."""
+        """The rows' washout parameters (``washout.parameter_table``, a row per row of ``X``)."""
         table = parameter_table(self.config.washout, X.shape[0])
         for col, v in enumerate(self.variables):
             if v.name == 'washout_position':
@@ -388,7 +391,7 @@ class TuningFitness:
     def _evaluate_swarm(self, X):
         # the compiled kernel, each row with its own position and filter parameters
         fit = self.position
-        table = None if self.position_only else self._table(X)
+        table = self._table(X)
         r = self._positions(X)
         values = np.empty((len(fit.trajectories), X.shape[0]))
         figures = [[None] * len(fit.trajectories) for _ in range(X.shape[0])]
@@ -400,7 +403,7 @@ class TuningFitness:
                 figures[i][j] = {'tilt_rate_rad_s': float(raw['tilt_rate'][i]),
                                  'limited_share': float(raw['limited_share'][i])}
                 excess = _violation(figures[i][j], self.settings)
-                if excess > 0.0 and table is not None:
+                if excess > 0.0:
                     total[i] = self.settings.penalty_infeasible * (1.0 + excess)
             values[j] = total
         f = values.sum(axis=0) if fit.aggregate == 'sum' else values.max(axis=0)
