@@ -660,11 +660,14 @@ def washout_copies(params, table, washout_positions, platform_centre):
             np.ascontiguousarray(soft))
 
 
+@numba.njit(cache=True)
 def _soft_limits(u, limit):
-    # soft_limit over arrays
-    return np.array([soft_limit(float(a), float(b)) for a, b in
-                     zip(np.ravel(u), np.ravel(np.broadcast_to(limit, np.shape(u))))]
-                    ).reshape(np.shape(u))
+    # soft_limit over (P, 3) arrays
+    out = np.empty(u.shape)
+    for i in range(u.shape[0]):
+        for j in range(u.shape[1]):
+            out[i, j] = soft_limit(u[i, j], limit[i, j])
+    return out
 
 
 def washout_initial_state(steady, copies, specific_force0, angular_velocity0):
@@ -681,8 +684,10 @@ def washout_initial_state(steady, copies, specific_force0, angular_velocity0):
     w0 = np.asarray(angular_velocity0, dtype=float)
     s_d, s_a, s_t = steady
     fw = f0 + np.cross(w0, np.cross(w0, r))
-    trans_in = _soft_limits(fw - limits[:, :1] * [0.0, 0.0, 1.0], soft[:, :3])
-    rate_in = settled_rates(_soft_limits(np.broadcast_to(w0, (n_p, 3)), soft[:, 3:]))
+    trans_in = _soft_limits(np.ascontiguousarray(fw - limits[:, :1] * [0.0, 0.0, 1.0]),
+                            np.ascontiguousarray(soft[:, :3]))
+    rate_in = settled_rates(_soft_limits(np.repeat(w0[None], n_p, axis=0),
+                                         np.ascontiguousarray(soft[:, 3:])))
     att_in = np.column_stack([fw[:, :2], rate_in])
     x_d = s_d * w0[:, None, None]       # one derivative for all copies
     x_a = s_a * att_in.T[:, None, :]
