@@ -129,7 +129,10 @@ def test_block_foh_equals_full_ss_run(which):
     full = ss_run(phi, p, q, system.C, system.D, index, u, x0.copy(), np.zeros(m), False)
     blocks = _block_stacks(system, cache, dt)
     assert blocks[0].shape[0] == n_blocks
-    assert_allclose(_block_ss(blocks, u, x0.copy()), full, rtol=0, atol=0)
+    for copies in (1, 3):        # one particle, and a swarm sharing the coefficients
+        y = _block_ss(blocks, u, x0.copy(), copies)
+        for c in range(copies):
+            assert_allclose(y[:, :, c], full, rtol=0, atol=0)
 
 
 def test_barrier_finite_inside_grows_to_limit_huge_outside(single):

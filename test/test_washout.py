@@ -421,10 +421,12 @@ def test_soft_limits_pass_each_input_through_l_tanh_u_over_l():
         s.t, f, w).pose, WashoutFilter(base).run(s.t, f, w).pose)
 
 
-def test_copies_in_one_kernel_are_each_the_filter_alone():
+@pytest.mark.parametrize('own_parameters', [True, False])
+def test_copies_in_one_kernel_are_each_the_filter_alone(own_parameters):
     # The swarm steps P copies of the washout together, each with its own position and
     # per-axis parameters (washout_step); every copy must be exactly the filter with its
-    # parameters, run alone (P = 1), whatever the others are.
+    # parameters, run alone (P = 1), whatever the others are. Copies with the same parameters
+    # share their banks' coefficients (lti.bank), which bank_step reads once per block.
     from washout_ros.core.washout import (
         parameter_table,
         washout_banks,
@@ -446,14 +448,18 @@ def test_copies_in_one_kernel_are_each_the_filter_alone():
                            tilt_max_rate_rad_s=rng.uniform(0.02, 0.08, 2),
                            rotation_damping_ratio=rng.uniform(0.6, 1.5, 3),
                            translation_limit=rng.uniform(0.5, 3.0, 3)) for _ in range(3)]
+    if not own_parameters:
+        params = [params[0]] * 3
     positions = rng.uniform(-1.0, 1.0, (3, 3))
     table = {k: np.concatenate([parameter_table(p)[k] for p in params])
              for k in parameter_table(base)}
     copies = washout_copies(base, table, positions, centre)
     state = washout_initial_state(washout_steady(base, table), copies, f[0], w[0])
     out = np.empty((n, 3, 25))
-    washout_kernel(washout_banks(base, table, np.array([10_000_000])), np.zeros(n, np.int64),
-                   np.full(n, 0.01), f, w, copies, True, state, False, out)
+    banks = washout_banks(base, table, np.array([10_000_000]))
+    assert all(b[0].shape[-1] == (3 if own_parameters else 1) for b in banks[1:])
+    washout_kernel(banks, np.zeros(n, np.int64), np.full(n, 0.01), f, w, copies, True, state,
+                   False, out)
     for i, (p, r) in enumerate(zip(params, positions)):
         alone = WashoutFilter(p, r, centre).run(t, f, w)
         assert np.array_equal(out[:, i, 0:6], alone.pose)

@@ -98,7 +98,7 @@ import numpy as np
 from washout_ros.core import config as cfg
 from washout_ros.core.chain import simulate
 from washout_ros.core.errors import ConfigError, InputError
-from washout_ros.core.lti import DiscretizationCache
+from washout_ros.core.lti import bank_step, DiscretizationCache
 from washout_ros.core.perception import simulator_head_motion_system
 from washout_ros.core.platform import (
     _fill_rotation,
@@ -315,102 +315,40 @@ def load_fitness_settings(path=None):
 # ---------------------------------------------------------------------------------------------
 
 @numba.njit(cache=True, inline='always')
-def _bank_step(b, j, u, xs, ups, propagate, y):
-    """One sample of a bank of single-input, single-output blocks for P particles, in place.
-
-    ``b`` = ``(phi, p, q, c, d, states, inputs, outputs, index)`` of :func:`_block_stacks`:
-    ``phi`` (G, K, nb, nb), ``p``/``q`` (G, K, nb, 1), ``c`` (G, 1, nb), ``d`` (G, 1, 1), the
-    blocks zero-padded to ``nb`` <= 3 states, and their indices into the full system; ``j`` the
-    entry of this sample's interval. Particles are the last axis: ``u`` (m, P) the full input,
-    ``xs`` (G, 3, P) and ``ups`` (G, P) the block states and previous inputs (updated), ``y``
-    (p, P) receives the output. The recursion is ``lti.foh_sample``'s written out, term for
-    term in the same order (so the innermost loop, over particles, vectorises and every
-    particle's result is what it would be alone); the padded entries are exact zeros, so the
-    result is that of ``ss_run`` on the full matrices (checked in the tests).
-    """
-    f, p, q, c, d, inputs, outputs = b[0], b[1], b[2], b[3], b[4], b[6], b[7]
-    nb = f.shape[2]
-    n_p = u.shape[1]
-    for g in range(f.shape[0]):
-        i_in = inputs[g, 0]
-        i_out = outputs[g, 0]
-        d0 = d[g, 0, 0]
-        c0, c1 = c[g, 0, 0], c[g, 0, min(1, nb - 1)]
-        c2 = c[g, 0, min(2, nb - 1)]
-        f00, f01, f02 = f[g, j, 0, 0], f[g, j, 0, min(1, nb - 1)], f[g, j, 0, min(2, nb - 1)]
-        p0, q0 = p[g, j, 0, 0], q[g, j, 0, 0]
-        if nb == 1:
-            for k in range(n_p):
-                ub = u[i_in, k]
-                x0 = xs[g, 0, k]
-                if propagate:
-                    x0 = 0.0 + f00 * x0 + (p0 * ups[g, k] + q0 * ub)
-                    xs[g, 0, k] = x0
-                y[i_out, k] = 0.0 + c0 * x0 + d0 * ub
-                ups[g, k] = ub
-        elif nb == 2:
-            f10, f11 = f[g, j, 1, 0], f[g, j, 1, 1]
-            p1, q1 = p[g, j, 1, 0], q[g, j, 1, 0]
-            for k in range(n_p):
-                ub = u[i_in, k]
-                x0, x1 = xs[g, 0, k], xs[g, 1, k]
-                if propagate:
-                    up = ups[g, k]
-                    n0 = 0.0 + f00 * x0 + f01 * x1 + (p0 * up + q0 * ub)
-                    n1 = 0.0 + f10 * x0 + f11 * x1 + (p1 * up + q1 * ub)
-                    x0, x1 = n0, n1
-                    xs[g, 0, k], xs[g, 1, k] = x0, x1
-                y[i_out, k] = 0.0 + c0 * x0 + c1 * x1 + d0 * ub
-                ups[g, k] = ub
-        else:
-            f10, f11, f12 = f[g, j, 1, 0], f[g, j, 1, 1], f[g, j, 1, 2]
-            f20, f21, f22 = f[g, j, 2, 0], f[g, j, 2, 1], f[g, j, 2, 2]
-            p1, q1 = p[g, j, 1, 0], q[g, j, 1, 0]
-            p2, q2 = p[g, j, 2, 0], q[g, j, 2, 0]
-            for k in range(n_p):
-                ub = u[i_in, k]
-                x0, x1, x2 = xs[g, 0, k], xs[g, 1, k], xs[g, 2, k]
-                if propagate:
-                    up = ups[g, k]
-                    n0 = 0.0 + f00 * x0 + f01 * x1 + f02 * x2 + (p0 * up + q0 * ub)
-                    n1 = 0.0 + f10 * x0 + f11 * x1 + f12 * x2 + (p1 * up + q1 * ub)
-                    n2 = 0.0 + f20 * x0 + f21 * x1 + f22 * x2 + (p2 * up + q2 * ub)
-                    x0, x1, x2 = n0, n1, n2
-                    xs[g, 0, k], xs[g, 1, k], xs[g, 2, k] = x0, x1, x2
-                y[i_out, k] = 0.0 + c0 * x0 + c1 * x1 + c2 * x2 + d0 * ub
-                ups[g, k] = ub
-
-
-@numba.njit(cache=True, inline='always')
 def _bank_state(b, x, xs, k):
-    """Scatter a full state ``x`` (n,) into particle ``k`` of the block states ``xs``."""
-    states = b[5]
+    """Scatter a full state ``x`` (n,) into particle ``k`` of the block states ``xs`` of the
+    bank ``b`` of :func:`_block_stacks`."""
+    states = b[7]
     for g in range(states.shape[0]):
         for i in range(3):
             xs[g, i, k] = x[states[g, i]] if i < states.shape[1] and states[g, i] >= 0 else 0.0
 
 
 @numba.njit(cache=True)
-def _block_ss(b, u, x):
-    """:func:`_bank_step` over a block of samples, one particle, from the full state ``x``
-    (n,); the first sample is not propagated. Returns ``y`` (N, p) (the tests compare it with
-    ``ss_run``)."""
-    outputs, index = b[7], b[8]
+def _block_ss(b, u, x, copies):
+    """``lti.bank_step`` over a block of samples for ``copies`` particles fed alike, from the
+    full state ``x`` (n,), with a bank of :func:`_block_stacks` (its coefficients shared, as in
+    the swarm); the first sample is not propagated. Returns ``y`` (N, p, copies) (the tests
+    compare each copy with ``ss_run``)."""
+    outputs, index = b[6], b[8]
     n_out = 0
     for g in range(outputs.shape[0]):
         n_out = max(n_out, outputs[g, 0] + 1)
-    y = np.empty((u.shape[0], n_out))
-    xs = np.empty((outputs.shape[0], 3, 1))
-    ups = np.zeros((outputs.shape[0], 1))
-    uk = np.empty((u.shape[1], 1))
-    yk = np.empty((n_out, 1))
-    _bank_state(b, x, xs, 0)
+    y = np.empty((u.shape[0], n_out, copies))
+    xs = np.empty((outputs.shape[0], 3, copies))
+    ups = np.zeros((outputs.shape[0], copies))
+    uk = np.empty((u.shape[1], copies))
+    yk = np.empty((n_out, copies))
+    for c in range(copies):
+        _bank_state(b, x, xs, c)
     for k in range(u.shape[0]):
         for i in range(u.shape[1]):
-            uk[i, 0] = u[k, i]
-        _bank_step(b, index[k], uk, xs, ups, k > 0, yk)
+            for c in range(copies):
+                uk[i, c] = u[k, i]
+        bank_step(b[:7], index[k], uk, xs, ups, k > 0, yk)
         for i in range(n_out):
-            y[k, i] = yk[i, 0]
+            for c in range(copies):
+                y[k, i, c] = yk[i, c]
     return y
 
 
@@ -475,19 +413,19 @@ def _particles(wb, f, w, index, dt_s, t_s, joints, limits, neutral, hb, heads, h
     y_h = np.empty((m_h, n_p))
     rots = np.empty((9, n_p))
     trig = np.empty((4, n_p))
-    xs_h = np.empty((hb[0].shape[0], 3, n_p))
-    ups_h = np.zeros((hb[0].shape[0], n_p))
+    xs_h = np.empty((hb[7].shape[0], 3, n_p))
+    ups_h = np.zeros((hb[7].shape[0], n_p))
     x_h = np.empty(h_ss.shape[0])
     # vestibular model per head
     n_v = 0
-    for g in range(vb[5].shape[0]):
-        for i in range(vb[5].shape[1]):
-            n_v = max(n_v, vb[5][g, i] + 1)
+    for g in range(vb[7].shape[0]):
+        for i in range(vb[7].shape[1]):
+            n_v = max(n_v, vb[7][g, i] + 1)
     x_v = np.zeros(max(n_v, oto_ss.shape[0]))
     u_v = np.empty((6, n_p))
     y_v = np.empty((6, n_p))
-    xs_v = np.empty((n_heads, vb[0].shape[0], 3, n_p))
-    ups_v = np.zeros((n_heads, vb[0].shape[0], n_p))
+    xs_v = np.empty((n_heads, vb[7].shape[0], 3, n_p))
+    ups_v = np.zeros((n_heads, vb[7].shape[0], n_p))
     # metrics per head and particle: squared errors, covariance, shifted simulator sums
     sq_f = np.zeros((n_heads, n_p))
     sq_w = np.zeros((n_heads, n_p))
@@ -556,7 +494,7 @@ def _particles(wb, f, w, index, dt_s, t_s, joints, limits, neutral, hb, heads, h
                         acc += h_ss[i, j] * u_h[j, q]
                     x_h[i] = acc
                 _bank_state(hb, x_h, xs_h, q)
-        _bank_step(hb, hb[8][k], u_h, xs_h, ups_h, k > 0, y_h)
+        bank_step(hb[:7], hb[8][k], u_h, xs_h, ups_h, k > 0, y_h)
         if angular:
             for q in range(n_p):
                 cr, sr, cp, sp = trig[0, q], trig[1, q], trig[2, q], trig[3, q]
@@ -584,7 +522,7 @@ def _particles(wb, f, w, index, dt_s, t_s, joints, limits, neutral, hb, heads, h
                             acc += oto_ss[i, j] * u_v[j, q]
                         x_v[i] = acc
                     _bank_state(vb, x_v, xs_v[h], q)
-            _bank_step(vb, vb[8][k], u_v, xs_v[h], ups_v[h], k > 0, y_v)
+            bank_step(vb[:7], vb[8][k], u_v, xs_v[h], ups_v[h], k > 0, y_v)
             for i in range(3):
                 va = veh_f[h, k, i]
                 ma = veh_stats[h, i]
@@ -681,9 +619,13 @@ def _blocks(system):
 
 
 def _block_stacks(system, cache, dt_ns, outputs=None):
-    """Zero-padded per-block matrices for :func:`_bank_step` and the sample index.
+    """A system's single-input, single-output blocks as one bank every particle shares:
+    ``lti.bank``'s seven entries (the copies' axis 1, for ``lti.bank_step`` on ``b[:7]``),
+    then each block's indices into the full state and the sample index (one flat tuple: the
+    parallel loop of :func:`_swarm` takes no nested one).
 
-    ``outputs``: keep only the blocks that drive these outputs (default: all).
+    ``outputs``: keep only the blocks that drive these outputs (default: all). The blocks are
+    zero-padded to the largest, so the recursion is that of ``ss_run`` on the full matrices.
     """
     phi, p, q, index = cache.stacks(dt_ns)
     blocks = _blocks(system)
@@ -693,28 +635,25 @@ def _block_stacks(system, cache, dt_ns, outputs=None):
         raise ConfigError('the fitness kernel needs single-input, single-output blocks of at '
                           'most three states (vestibular model, head motion derivatives)')
     nb = max(len(b[0]) for b in blocks)
-    mb = max(max(len(b[1]) for b in blocks), 1)
-    pb = max(max(len(b[2]) for b in blocks), 1)
     g_count, k_count = len(blocks), phi.shape[0]
-    bphi = np.zeros((g_count, k_count, nb, nb))
-    bp = np.zeros((g_count, k_count, nb, mb))
-    bq = np.zeros((g_count, k_count, nb, mb))
-    bc = np.zeros((g_count, pb, nb))
-    bd = np.zeros((g_count, pb, mb))
+    bphi = np.zeros((g_count, k_count, nb, nb, 1))
+    bp = np.zeros((g_count, k_count, nb, 1))
+    bq = np.zeros((g_count, k_count, nb, 1))
+    bc = np.zeros((g_count, 1, nb, 1))
+    bd = np.zeros((g_count, 1, 1))
     si = -np.ones((g_count, nb), dtype=np.int64)
-    ui = -np.ones((g_count, mb), dtype=np.int64)
-    yi = -np.ones((g_count, pb), dtype=np.int64)
-    for g, (s, u, y) in enumerate(blocks):
-        s_, u_, y_ = np.array(s, int), np.array(u, int), np.array(y, int)
+    ui = np.empty(g_count, dtype=np.int64)
+    yi = np.empty((g_count, 1), dtype=np.int64)
+    for g, (s, (u,), (y,)) in enumerate(blocks):
+        s_ = np.array(s, int)
         si[g, :len(s)] = s_
-        ui[g, :len(u)] = u_
-        yi[g, :len(y)] = y_
-        bphi[g][:, :len(s), :len(s)] = phi[:, s_][:, :, s_]
-        bp[g][:, :len(s), :len(u)] = p[:, s_][:, :, u_]
-        bq[g][:, :len(s), :len(u)] = q[:, s_][:, :, u_]
-        bc[g][:len(y), :len(s)] = system.C[y_][:, s_]
-        bd[g][:len(y), :len(u)] = system.D[y_][:, u_]
-    return bphi, bp, bq, bc, bd, si, ui, yi, index
+        ui[g], yi[g, 0] = u, y
+        bphi[g, :, :len(s), :len(s), 0] = phi[:, s_][:, :, s_]
+        bp[g, :, :len(s), 0] = p[:, s_, u]
+        bq[g, :, :len(s), 0] = q[:, s_, u]
+        bc[g, 0, :len(s), 0] = system.C[y, s_]
+        bd[g, 0, 0] = system.D[y, u]
+    return bphi, bp, bq, bc, bd, ui, yi, si, index
 
 
 def _steady_map(system):
