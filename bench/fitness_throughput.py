@@ -102,6 +102,20 @@ def per_sample_fitness(fit, x):
     return fit.fitness_of_results(results)
 
 
+def best_rate(fit, X, repeats):
+    """``(fit(X), rows of X per second)``, the best of ``repeats`` calls after at least 0.5 s
+    of them (compile, then warm up)."""
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < 0.5:
+        fast = fit(X)
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fast = fit(X)
+        times.append(time.perf_counter() - t0)
+    return fast, X.shape[0] / min(times)
+
+
 def measure(config_name, mode, rate_hz, repeats, reference_particles, gravity_mode=None):
     path = default_config_path(config_name)
     config = load_config(path)
@@ -115,15 +129,7 @@ def measure(config_name, mode, rate_hz, repeats, reference_particles, gravity_mo
     setup_s = time.perf_counter() - t0
     rng = np.random.default_rng(0)
     X = rng.uniform(fit.lower, fit.upper, (SWARM, 3))
-    t0 = time.perf_counter()
-    while time.perf_counter() - t0 < 0.5:      # compile, then warm up
-        fast = fit(X)
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fast = fit(X)
-        times.append(time.perf_counter() - t0)
-    fast_rate = SWARM / min(times)
+    fast, fast_rate = best_rate(fit, X, repeats)
     t0 = time.perf_counter()
     slow = np.array([fit.reference(x) for x in X[:reference_particles]])
     slow_rate = reference_particles / (time.perf_counter() - t0)
@@ -152,15 +158,7 @@ def measure_cotune(rate_hz, repeats):
     fit = TuningFitness(params, [(sc.t, sc.specific_force, sc.angular_velocity)],
                         settings=settings)
     X = np.random.default_rng(0).uniform(fit.lower, fit.upper, (SWARM, fit.lower.size))
-    t0 = time.perf_counter()
-    while time.perf_counter() - t0 < 0.5:      # compile, then warm up
-        fast = fit(X)
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fast = fit(X)
-        times.append(time.perf_counter() - t0)
-    fast_rate = SWARM / min(times)
+    fast, fast_rate = best_rate(fit, X, repeats)
     fit.swarm = False
     n_slow = 6 if rate_hz < 500 else 2
     t0 = time.perf_counter()

@@ -393,21 +393,27 @@ class TuningFitness:
         fit = self.position
         table = self._table(X)
         r = self._positions(X)
-        values = np.empty((len(fit.trajectories), X.shape[0]))
-        figures = [[None] * len(fit.trajectories) for _ in range(X.shape[0])]
-        for j, (tr, raw) in enumerate(zip(fit.trajectories,
-                                          self.evaluator.swarm(fit, r, table), strict=True)):
+        raws = self.evaluator.swarm(fit, r, table)
+        figures = [[{'tilt_rate_rad_s': float(raw['tilt_rate'][i]),
+                     'limited_share': float(raw['limited_share'][i])} for raw in raws]
+                   for i in range(X.shape[0])]
+        return self._combine(raws, figures), figures
+
+    def _combine(self, raws, figures):
+        """``F`` of a batch: each trajectory's terms from its raw metrics (``raws``, arrays
+        over rows), a row's value the graded penalty where its ``figures[row][trajectory]``
+        break a constraint, summed or worst over the trajectories."""
+        fit = self.position
+        values = np.empty((len(fit.trajectories), len(figures)))
+        for j, (tr, raw) in enumerate(zip(fit.trajectories, raws, strict=True)):
             total, _ = combine(raw, tr.common, self.settings, fit.mode, fit.names, fit.master,
                                self.config.platform.stroke_m)
-            for i in range(X.shape[0]):
-                figures[i][j] = {'tilt_rate_rad_s': float(raw['tilt_rate'][i]),
-                                 'limited_share': float(raw['limited_share'][i])}
-                excess = _violation(figures[i][j], self.settings)
+            for i, row in enumerate(figures):
+                excess = _violation(row[j], self.settings)
                 if excess > 0.0:
                     total[i] = self.settings.penalty_infeasible * (1.0 + excess)
             values[j] = total
-        f = values.sum(axis=0) if fit.aggregate == 'sum' else values.max(axis=0)
-        return f, figures
+        return values.sum(axis=0) if fit.aggregate == 'sum' else values.max(axis=0)
 
     def figures(self, x):
         """The constrained figures of one row per trajectory, by the whole chain
@@ -436,21 +442,10 @@ class TuningFitness:
         if self._trajectories is None:
             self._trajectories = [(tr.stamps, tr.f, tr.w) for tr in fit.trajectories]
         results = self.evaluator(candidates, self._trajectories, fit.names)
-        n_tr = len(fit.trajectories)
-        values = np.empty((n_tr, X.shape[0]))
-        figures = [[None] * n_tr for _ in range(X.shape[0])]
-        for j, tr in enumerate(fit.trajectories):
-            metrics = [results[i][j][0] for i in range(X.shape[0])]
-            total, _ = combine(_stacked(metrics, fit.names), tr.common, self.settings,
-                               fit.mode, fit.names, fit.master, self.config.platform.stroke_m)
-            for i in range(X.shape[0]):
-                figures[i][j] = results[i][j][1]
-                excess = _violation(figures[i][j], self.settings)
-                if excess > 0.0:
-                    total[i] = self.settings.penalty_infeasible * (1.0 + excess)
-            values[j] = total
-        f = values.sum(axis=0) if fit.aggregate == 'sum' else values.max(axis=0)
-        return f, figures
+        raws = [_stacked([row[j][0] for row in results], fit.names)
+                for j in range(len(fit.trajectories))]
+        figures = [[cell[1] for cell in row] for row in results]
+        return self._combine(raws, figures), figures
 
     def __call__(self, X):
         return self.evaluate(X)[0]
