@@ -138,16 +138,16 @@ def test_four_processes_equal_the_offline_core(graph):
 
     # the running washout filter's parameter service
     client = AsyncParameterClient(node, 'washout_filter')
-    assert client.wait_for_services(timeout_sec=5.0)
+    assert client.wait_for_services(timeout_sec=30.0)
     for value, ok in (([0.1, 0.2], False), ([0.4, 0.0, -0.3], True)):
         future = client.set_parameters([Parameter('washout_position', value=value)])
-        assert _spin_until(executor, future.done, 5.0)
+        assert _spin_until(executor, future.done, 30.0)
         result = future.result().results[0]
         assert result.successful is ok, result.reason
         if not ok:
             assert 'washout_position' in result.reason
     future = client.get_parameters(['washout_position'])
-    assert _spin_until(executor, future.done, 5.0)
+    assert _spin_until(executor, future.done, 30.0)
     assert list(future.result().values[0].double_array_value) == [0.4, 0.0, -0.3]
 
     # SIGTERM stops every process cleanly

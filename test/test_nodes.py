@@ -251,7 +251,7 @@ class Harness:
         self.helper.create_subscription(msg_type, topic, got.append, DEEP)
         return got
 
-    def spin_until(self, condition, timeout_s=5.0):
+    def spin_until(self, condition, timeout_s=30.0):
         deadline = time.monotonic() + timeout_s
         while not condition():
             if time.monotonic() > deadline:
@@ -273,11 +273,11 @@ class Harness:
         for m in messages:
             before = processed()
             publisher.publish(m)
-            assert self.spin_until(lambda: processed() > before, 2.0), 'message not taken'
+            assert self.spin_until(lambda: processed() > before), 'message not taken'
 
     def set_parameters(self, node_name, parameters):
         client = AsyncParameterClient(self.helper, node_name)
-        assert client.wait_for_services(timeout_sec=5.0)
+        assert client.wait_for_services(timeout_sec=30.0)
         future = client.set_parameters(parameters)
         assert self.spin_until(future.done)
         return future.result().results
@@ -311,7 +311,7 @@ def test_vehicle_model_node_publishes_the_scenario_on_a_regular_grid(ros):
         Parameter('scenario_duration_s', value=0.5),
         Parameter('start_after_subscribers', value=1)]))
     got = ros.collect(Imu, 'vehicle/imu')
-    assert ros.spin_until(lambda: node.finished, 5.0)
+    assert ros.spin_until(lambda: node.finished)
     ros.spin_for(0.1)
     sc = make_scenario('fig5', rate, 0.5)
     assert len(got) == sc.t.size == node.samples_published
@@ -339,7 +339,7 @@ def test_vehicle_model_node_cmd_vel_drives_the_core_model(ros):
     ros.spin_until(lambda: node._command == (6.0, 0.4))
     pub.publish(bad)       # ignored, the command stays
     n0 = len(got)
-    ros.spin_until(lambda: len(got) > n0 + 150, 5.0)
+    ros.spin_until(lambda: len(got) > n0 + 150)
     assert node._command == (6.0, 0.4)
     w = np.array([[m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z]
                   for m in got])
@@ -385,7 +385,7 @@ def test_washout_node_equals_the_offline_filter_and_drops_bad_samples(ros):
     assert_allclose(got, ref.pose, rtol=0, atol=1e-12)
     rates = np.array([cv.twist_to_rates(m, q)[1] for m, q in zip(twists, ref.pose)])
     assert_allclose(rates, ref.pose_rate, rtol=0, atol=1e-12)
-    assert ros.spin_until(lambda: _diag_values(diags, 'washout') is not None, 3.0)
+    assert ros.spin_until(lambda: _diag_values(diags, 'washout') is not None)
     _, _, values = _diag_values(diags, 'washout')
     assert values['dropped_not_finite'] == '1' and values['dropped_stamp_not_increasing'] == '1'
 
@@ -399,7 +399,7 @@ def test_diagnostics_say_which_inputs_and_outputs_are_matched(ros):
         return got and (got[1], got[2])
 
     # nothing publishes vehicle/imu yet, nothing reads platform/pose
-    assert ros.spin_until(lambda: connections(), 3.0)
+    assert ros.spin_until(lambda: connections())
     message, values = connections()
     assert values['writers./vehicle/imu'] == '0' and values['readers./platform/pose'] == '0'
     assert message == 'no publisher matched on /vehicle/imu'
@@ -566,7 +566,7 @@ def test_inverse_kinematics_node_stays_within_limits(ros):
     assert_allclose(rates, ref.rates_m_s, rtol=0, atol=1e-9)
     assert (ref.report[:, 0] < 1.0).any()            # the test did reach the limits
     assert ros.spin_until(lambda: _diag_values(diags, 'actuator limits') is not None
-                          and markers, 3.0)
+                          and markers)
     levels = [st.level for m in diags for st in m.status]
     assert max(levels) >= DiagnosticStatus.WARN
     values = [v for m in diags for st in m.status for v in st.values]
@@ -608,8 +608,8 @@ def test_sensation_evaluator_node_equals_offline_perception(ros):
         js.position = [float(v) for v in lengths[k]]
         before = len(node._block) + node.samples
         js_pub.publish(js)
-        assert ros.spin_until(lambda: len(node._block) + node.samples > before, 2.0)
-    assert ros.spin_until(lambda: len(sim) == n and len(veh) == n, 3.0)
+        assert ros.spin_until(lambda: len(node._block) + node.samples > before)
+    assert ros.spin_until(lambda: len(sim) == n and len(veh) == n)
     # offline: the same forward kinematics (warm-started) and the same perception object
     q = np.zeros(6)
     fk = []
@@ -631,7 +631,7 @@ def test_sensation_evaluator_node_equals_offline_perception(ros):
     assert ros.spin_until(lambda: any(st.name.endswith('gunner fidelity')
                                       and any(v.key == 'samples' and v.value == str(n)
                                               for v in st.values)
-                                      for m in fid for st in m.status), 3.0)
+                                      for m in fid for st in m.status))
 
 
 def test_start_up_values_get_the_same_checks_as_a_set(ros):
@@ -759,7 +759,7 @@ def test_mpc_solves_past_their_budget_fall_back_and_show_on_diagnostics(ros):
     got = np.array([_pose_of(m) for m in poses])
     assert np.all(np.isfinite(got)) and np.abs(np.diff(got, axis=0)).max() < 1e-3
     assert ros.spin_until(lambda: (_diag_values(diags, 'washout') or (0,))[0] ==
-                          DiagnosticStatus.WARN, 3.0)
+                          DiagnosticStatus.WARN)
     level, message, values = _diag_values(diags, 'washout')
     assert 'MPC solves fell back' in message
     # most of the 50 solves (one per 20 ms): a solve that OSQP finds converged at a

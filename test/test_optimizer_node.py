@@ -59,7 +59,7 @@ def _spin_until(executor, condition, timeout_s):
 
 def _read_position(executor, client):
     future = client.get_parameters(['washout_position'])
-    assert _spin_until(executor, future.done, 5.0)
+    assert _spin_until(executor, future.done, 30.0)
     return list(future.result().values[0].double_array_value)
 
 
@@ -136,7 +136,7 @@ def test_cotuning_pushes_every_tuned_parameter_at_once(bags, tmp_path):
                           f'history:={hist}', 'target_node:=washout_filter')
         assert proc.returncode == 0, proc.stdout + proc.stderr
         future = client.get_parameters(['washout_position', 'tilt.scale'])
-        assert _spin_until(executor, future.done, 5.0)
+        assert _spin_until(executor, future.done, 30.0)
         got = [list(v.double_array_value) for v in future.result().values]
     written = yaml.safe_load(out.read_text())['/**']['ros__parameters']
     assert got == [written['washout_position'], written['tilt']['scale']]

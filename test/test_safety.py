@@ -308,7 +308,7 @@ class Harness:
         self.helper.create_subscription(msg_type, topic, got.append, DEEP)
         return got
 
-    def spin_until(self, condition, timeout_s=5.0):
+    def spin_until(self, condition, timeout_s=30.0):
         deadline = time.monotonic() + timeout_s
         while not condition():
             if time.monotonic() > deadline:
@@ -477,7 +477,7 @@ def test_graph_survives_a_fuzzed_stream(ros):
             ros.executor.spin_once(timeout_sec=0)
         if k % 50 == 0:
             ros.spin_for(0.03)
-    assert ros.spin_until(lambda: ik.state == FOLLOW and len(joints) > n_before + 100, 5.0)
+    assert ros.spin_until(lambda: ik.state == FOLLOW and len(joints) > n_before + 100)
     ros.spin_for(0.3)
 
     assert len(joints) > 250 and len(poses) > 450 and len(sens) > 100, (
@@ -503,7 +503,7 @@ def test_graph_survives_a_fuzzed_stream(ros):
     # every node's parameter service still answers
     for name in ('washout_filter', 'inverse_kinematics', 'sensation_evaluator'):
         client = AsyncParameterClient(ros.helper, name)
-        assert client.wait_for_services(timeout_sec=3.0)
+        assert client.wait_for_services(timeout_sec=30.0)
         future = client.get_parameters(['platform.max_rate_m_s' if name != 'washout_filter'
                                         else 'washout_position'])
         assert ros.spin_until(future.done)
@@ -540,7 +540,7 @@ def test_inverse_kinematics_node_output_is_safe_for_any_pose_stream(ik_harness, 
         state['stamp'] += step
         before = node.samples + node._drops.total
         pub.publish(_pose(state['stamp'], pose))
-        assert h.spin_until(lambda: node.samples + node._drops.total > before, 2.0)
+        assert h.spin_until(lambda: node.samples + node._drops.total > before)
     h.spin_for(0.01)
     if len(joints) > 1:
         assert_joint_stream_safe(joints)
@@ -558,7 +558,7 @@ def _feed_poses(ros, pub, node, stamps, poses):
     for s, q in zip(stamps, poses):
         before = node.samples + node._drops.total
         pub.publish(_pose(s, q))
-        assert ros.spin_until(lambda: node.samples + node._drops.total > before, 2.0)
+        assert ros.spin_until(lambda: node.samples + node._drops.total > before)
 
 
 # far from neutral, inside the workspace (leg_6 at 1.50 of 1.55 m)
@@ -581,7 +581,6 @@ def test_fault_fades_to_neutral_and_resumes_smoothly(ros, fault):
     assert node.state == FOLLOW
     assert ros.spin_until(lambda: len(joints) == n)
     k_fault = len(joints)
-    t_fault = time.monotonic()
     last = int(stamps[-1])
     if fault == 'gap':
         _feed_poses(ros, pub, node, [last + 300 * 10**9], [Q_FAR])
@@ -590,11 +589,12 @@ def test_fault_fades_to_neutral_and_resumes_smoothly(ros, fault):
     elif fault == 'invalid':
         _feed_poses(ros, pub, node, [last + 10_000_000] * 10, [[math.nan] * 6] * 10)
     # (timeout: just stop sending)
-    assert ros.spin_until(lambda: node.state == FADE, 1.0)
+    assert ros.spin_until(lambda: node.state == FADE)
+    # reaches neutral; how fast is checked on the stamps below, not on this (loaded) machine's
+    # wall clock
     done = ros.spin_until(lambda: len(joints) > k_fault and np.allclose(
-        joints[-1].position, GEOM.neutral_lengths_m, atol=0, rtol=0), 0.4 + 1.0 + 1.0)
-    assert done, 'did not reach neutral within timeout + fade + margin'
-    assert time.monotonic() - t_fault < 0.4 + 1.0 + 1.0
+        joints[-1].position, GEOM.neutral_lengths_m, atol=0, rtol=0))
+    assert done, 'did not reach neutral'
     ros.spin_for(0.1)                                 # neutral is held (published on)
     k_last = [cv.stamp_to_ns(m.header.stamp) for m in joints].index(last)
     fade_msgs = joints[k_last:]
@@ -615,7 +615,7 @@ def test_fault_fades_to_neutral_and_resumes_smoothly(ros, fault):
     reason = 'gap' if fault == 'jump_back' else fault
     assert ros.spin_until(lambda: any(
         lv == DiagnosticStatus.ERROR and f'fault ({reason})' in msg
-        for lv, msg, _ in _status(diags, 'actuator limits')), 1.0)
+        for lv, msg, _ in _status(diags, 'actuator limits')))
     assert any('holding neutral' in msg for _, msg, _ in _status(diags, 'actuator limits'))
 
     # input returns (a new time base after a backward jump): the command fades back in
@@ -692,7 +692,7 @@ def test_washout_filter_resets_after_a_gap_and_resumes_from_neutral(ros):
 
 def _set(ros, name, params, atomic=False):
     client = AsyncParameterClient(ros.helper, name)
-    assert client.wait_for_services(timeout_sec=5.0)
+    assert client.wait_for_services(timeout_sec=30.0)
     future = (client.set_parameters_atomically if atomic else client.set_parameters)(params)
     assert ros.spin_until(future.done)
     return future.result().results if not atomic else [future.result().result]

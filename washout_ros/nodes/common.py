@@ -62,6 +62,7 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.parameter import Parameter
+from rclpy.parameter_service import ParameterService
 from rclpy.qos import (
     DurabilityPolicy,
     HistoryPolicy,
@@ -1086,6 +1087,19 @@ class ShutdownSignals:
 
     def __bool__(self):
         return self.signum is not None
+
+
+def serve_parameters(node):
+    """Start ``node``'s parameter services: the last line of a node's ``__init__``, whose
+    ``Node.__init__`` was given ``start_parameter_services=False``.
+
+    rclpy starts them in ``Node.__init__``, before the node has loaded its compiled kernels
+    (seconds on a loaded machine, more on a first run that compiles them) and long before
+    anything spins it, so a client (``ros2 param get``, the optimizer's push, a launch file
+    waiting for the graph) saw a service that did not answer. Started last, a visible
+    parameter service means a node that is ready.
+    """
+    node._parameter_service = ParameterService(node)
 
 
 def make_executor(context=None):

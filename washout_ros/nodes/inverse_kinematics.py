@@ -103,6 +103,7 @@ from washout_ros.nodes.common import (
     realtime_spec,
     run,
     SENSOR_QOS,
+    serve_parameters,
     Spec,
     STREAM_QOS,
     Throttle,
@@ -157,7 +158,7 @@ class InverseKinematicsNode(Node):
     """See the module docstring."""
 
     def __init__(self, **kwargs):
-        super().__init__('inverse_kinematics', **kwargs)
+        super().__init__('inverse_kinematics', start_parameter_services=False, **kwargs)
         self._specs = specs()
         p = declare(self, self._specs)
         self.geometry = cfg.platform_geometry(p)
@@ -222,6 +223,7 @@ class InverseKinematicsNode(Node):
                                                    self._publish_markers)
         # every parameter but the ones rclpy already guards as read-only is informational
         self.add_on_set_parameters_callback(validator(self, self._specs, lambda c: None))
+        serve_parameters(self)
 
     def _reset_period(self):
         self._cut = [0, 0, 0]                      # translation, rotation, rate

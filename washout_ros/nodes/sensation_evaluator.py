@@ -68,6 +68,7 @@ from washout_ros.nodes.common import (
     platform_specs,
     run,
     SENSOR_QOS,
+    serve_parameters,
     Spec,
     STREAM_QOS,
 )
@@ -121,7 +122,7 @@ class SensationEvaluatorNode(Node):
     """See the module docstring."""
 
     def __init__(self, **kwargs):
-        super().__init__('sensation_evaluator', **kwargs)
+        super().__init__('sensation_evaluator', start_parameter_services=False, **kwargs)
         p = declare(self, specs())
         names = [str(n) for n in p['occupants.names']]
         p.update(declare(self, occupant_specs(names)))
@@ -162,6 +163,7 @@ class SensationEvaluatorNode(Node):
         self._consensus = ConfigConsensus(self, {k: p[k] for k in shared if k in p})
         self._block_timer = self.create_timer(p['block_duration_s'], self.flush)
         self._fidelity_timer = self.create_timer(p['fidelity_period_s'], self._publish_fidelity)
+        serve_parameters(self)
 
     def _warm_up(self, p):
         # The first call of each compiled kernel loads it (tens of ms); do that now, on a

@@ -41,6 +41,7 @@ from washout_ros.nodes.common import (
     declare,
     LOW_RATE_QOS,
     run,
+    serve_parameters,
     Spec,
     STREAM_QOS,
     Throttle,
@@ -107,7 +108,7 @@ class VehicleModelNode(Node):
     """See the module docstring."""
 
     def __init__(self, **kwargs):
-        super().__init__('vehicle_model', **kwargs)
+        super().__init__('vehicle_model', start_parameter_services=False, **kwargs)
         p = declare(self, SPECS)
         self._source = p['source']
         if self._source not in ('scenario', 'cmd_vel'):
@@ -148,6 +149,7 @@ class VehicleModelNode(Node):
         # Everything but the command timeout is read-only (rclpy rejects those itself).
         self.add_on_set_parameters_callback(validator(self, SPECS, lambda candidate: None))
         self.add_post_set_parameters_callback(self._apply)
+        serve_parameters(self)
 
     # -- parameters --------------------------------------------------------------------------
 

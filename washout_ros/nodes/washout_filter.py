@@ -87,6 +87,7 @@ from washout_ros.nodes.common import (
     realtime_spec,
     run,
     SENSOR_QOS,
+    serve_parameters,
     Spec,
     STREAM_QOS,
     Throttle,
@@ -212,7 +213,7 @@ class WashoutFilterNode(Node):
     """See the module docstring."""
 
     def __init__(self, **kwargs):
-        super().__init__('washout_filter', **kwargs)
+        super().__init__('washout_filter', start_parameter_services=False, **kwargs)
         self._specs = specs()
         p = declare(self, self._specs)
         self._centre = cfg.platform_centre(p)
@@ -248,6 +249,7 @@ class WashoutFilterNode(Node):
                                              self._publish_diagnostics)
         self.add_on_set_parameters_callback(validator(self, self._specs, self._build))
         self.add_post_set_parameters_callback(self._apply)
+        serve_parameters(self)
 
     @property
     def washout_position(self):
