@@ -6,8 +6,11 @@ times, best of ``--repeat`` runs: the bulk read of ``vehicle/imu`` (``read_imu``
 chain (``simulate``) and the metrics; and, separately, writing ``timeseries.csv`` and
 ``metrics.json``. Then the read alone, of that bag and of the same messages in rosbag2's sqlite3
 storage (Humble's and Iron's default; copied with ``rosbags``, which the development set-up
-installs). Prints each phase and the ratio of bag time to wall time, and ends with one summary
-line of ``name=value`` pairs. The requirement is ``ratio >= 100``.
+installs). Last, the baselines for ``bag.py``'s own MCAP chunk reader: the same topic's raw
+payloads through the two well-kept MCAP readers, ``rosbags.rosbag2.Reader.messages`` and
+``mcap``'s ``iter_messages`` (payloads only, no decode: a lower bound of what reading through
+them would cost). Prints each phase and the ratio of bag time to wall time, and ends with one
+summary line of ``name=value`` pairs. The requirement is ``ratio >= 100``.
 
     python bench/replay_speed.py [--repeat 3] [--duration-s 60] [--rate-hz 1000]
 """
@@ -37,12 +40,34 @@ def copy_to_sqlite3(src, dst):
             writer.write(out[c.id], t, raw)
 
 
-def best_read(path, repeat):
-    """Best of ``repeat`` ``read_imu`` calls, s."""
+def payloads_rosbags(path, topic='/vehicle/imu'):
+    """Log times and raw CDR payloads of ``topic``, through rosbags' reader."""
+    from rosbags.rosbag2 import Reader
+
+    with Reader(path) as reader:
+        wanted = [c for c in reader.connections if c.topic == topic]
+        return [(t, raw) for _, t, raw in reader.messages(connections=wanted)]
+
+
+def payloads_mcap(path, topic='/vehicle/imu'):
+    """Log times and raw CDR payloads of ``topic``, through the mcap package's reader."""
+    from mcap.reader import make_reader
+
+    out = []
+    for name in sorted(os.listdir(path)):
+        if name.endswith('.mcap'):
+            with open(os.path.join(path, name), 'rb') as fh:
+                out += [(m.log_time, m.data) for _, _, m in
+                        make_reader(fh).iter_messages(topics=[topic])]
+    return out
+
+
+def best_read(path, repeat, read=read_imu):
+    """Best of ``repeat`` ``read(path)`` calls, s."""
     best = float('inf')
     for _ in range(repeat):
         t0 = time.perf_counter()
-        read_imu(path)
+        read(path)
         best = min(best, time.perf_counter() - t0)
     return best
 
@@ -79,6 +104,8 @@ def main():
         copy_to_sqlite3(bag, sqlite)
         read_mcap = best_read(bag, args.repeat)
         read_sqlite = best_read(sqlite, args.repeat)
+        read_rosbags = best_read(bag, args.repeat, payloads_rosbags)
+        read_mcap_lib = best_read(bag, args.repeat, payloads_mcap)
     bag_s = args.duration_s
     ratio = bag_s / best_replay
     ratio_all = bag_s / (best_replay + best_out)
@@ -88,9 +115,15 @@ def main():
           'in all')
     print(f'read_imu alone: MCAP {read_mcap:.3f} s ({bag_s / read_mcap:.0f}x real time), '
           f'sqlite3 {read_sqlite:.3f} s ({bag_s / read_sqlite:.0f}x real time)')
+    print(f'the same payloads, undecoded, through rosbags: {read_rosbags:.3f} s '
+          f'({read_rosbags / read_mcap:.1f}x read_imu), through mcap.iter_messages: '
+          f'{read_mcap_lib:.3f} s ({read_mcap_lib / read_mcap:.1f}x); read through rosbags, the '
+          f'replay would be about {bag_s / (best_replay - read_mcap + read_rosbags):.0f}x real '
+          'time')
     print(f'replay_speed: samples={samples} bag_s={bag_s:g} replay_s={best_replay:.3f} '
           f'ratio={ratio:.0f} outputs_s={best_out:.3f} ratio_with_outputs={ratio_all:.0f} '
           f'read_mcap_ratio={bag_s / read_mcap:.0f} read_sqlite3_ratio={bag_s / read_sqlite:.0f} '
+          f'read_rosbags_s={read_rosbags:.3f} read_mcap_library_s={read_mcap_lib:.3f} '
           f'required=100 ok={ratio >= 100}')
 
 

@@ -26,7 +26,7 @@ from washout_ros.core import config as cfg
 from washout_ros.core.chain import config_from_parameters, simulate
 from washout_ros.core.platform import LEG_NAMES, PoseLimiter
 from washout_ros.core.washout import WashoutFilter
-from washout_ros.nodes.common import make_executor
+from washout_ros.nodes.common import answered, make_executor
 from washout_ros.nodes.processes import (
     DOWNSTREAM,
     DownstreamWatch,
@@ -140,14 +140,17 @@ def test_four_processes_equal_the_offline_core(graph):
     client = AsyncParameterClient(node, 'washout_filter')
     assert client.wait_for_services(timeout_sec=30.0)
     for value, ok in (([0.1, 0.2], False), ([0.4, 0.0, -0.3], True)):
-        future = client.set_parameters([Parameter('washout_position', value=value)])
-        assert _spin_until(executor, future.done, 30.0)
+        future = answered(lambda: client.set_parameters([Parameter('washout_position',
+                                                                   value=value)]),
+                          lambda t: executor.spin_once(timeout_sec=t), 30.0)
+        assert future is not None
         result = future.result().results[0]
         assert result.successful is ok, result.reason
         if not ok:
             assert 'washout_position' in result.reason
-    future = client.get_parameters(['washout_position'])
-    assert _spin_until(executor, future.done, 30.0)
+    future = answered(lambda: client.get_parameters(['washout_position']),
+                      lambda t: executor.spin_once(timeout_sec=t), 30.0)
+    assert future is not None
     assert list(future.result().values[0].double_array_value) == [0.4, 0.0, -0.3]
 
     # SIGTERM stops every process cleanly

@@ -27,7 +27,7 @@ from washout_ros.core import config as cfg
 from washout_ros.core.chain import load_config
 from washout_ros.core.fitness import FitnessSettings
 from washout_ros.make_bags import write_scenario_bag
-from washout_ros.nodes.common import make_executor
+from washout_ros.nodes.common import answered, make_executor
 from washout_ros.nodes.processes import GraphProcesses, unique_domain_id
 from washout_ros.replay import main as replay_main
 
@@ -57,10 +57,16 @@ def _spin_until(executor, condition, timeout_s):
     return condition()
 
 
+def _get(executor, client, names):
+    # resent if the answer is lost to the reply path's late match (common.answered)
+    future = answered(lambda: client.get_parameters(names),
+                      lambda t: executor.spin_once(timeout_sec=t), 30.0)
+    assert future is not None, f'washout_filter did not answer a get of {names}'
+    return [list(v.double_array_value) for v in future.result().values]
+
+
 def _read_position(executor, client):
-    future = client.get_parameters(['washout_position'])
-    assert _spin_until(executor, future.done, 30.0)
-    return list(future.result().values[0].double_array_value)
+    return _get(executor, client, ['washout_position'])[0]
 
 
 @contextmanager
@@ -135,9 +141,7 @@ def test_cotuning_pushes_every_tuned_parameter_at_once(bags, tmp_path):
                           'max_iter:=2', 'swarm_size:=6', f'output:={out}',
                           f'history:={hist}', 'target_node:=washout_filter')
         assert proc.returncode == 0, proc.stdout + proc.stderr
-        future = client.get_parameters(['washout_position', 'tilt.scale'])
-        assert _spin_until(executor, future.done, 30.0)
-        got = [list(v.double_array_value) for v in future.result().values]
+        got = _get(executor, client, ['washout_position', 'tilt.scale'])
     written = yaml.safe_load(out.read_text())['/**']['ros__parameters']
     assert got == [written['washout_position'], written['tilt']['scale']]
     doc = json.loads(hist.read_text())

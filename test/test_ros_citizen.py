@@ -187,10 +187,10 @@ def test_a_bare_node_runs_on_the_bundled_config(tmp_path):
         try:
             client = AsyncParameterClient(node, 'washout_filter')
             assert client.wait_for_services(timeout_sec=TIMEOUT_S)
-            future = client.get_parameters(['washout_position', 'translation.scale'])
-            deadline = time.monotonic() + TIMEOUT_S
-            while not future.done() and time.monotonic() < deadline:
-                executor.spin_once(timeout_sec=0.05)
+            future = common.answered(
+                lambda: client.get_parameters(['washout_position', 'translation.scale']),
+                lambda t: executor.spin_once(timeout_sec=t), TIMEOUT_S)
+            assert future is not None, 'washout_filter did not answer'
             values = future.result().values
         finally:
             executor.shutdown()
@@ -488,3 +488,58 @@ print(os.getpriority(os.PRIO_PROCESS, threading.get_native_id()) - before,
 """)
     assert out.returncode == 0, out.stderr
     assert out.stdout.split() == ['3', '3']
+
+
+def test_parameter_services_start_once_the_node_is_ready(ros, monkeypatch):
+    # rclpy starts them at the top of Node.__init__, before a node has loaded its compiled
+    # kernels: a client then waited for a node that was not spinning. Each node's service is
+    # now started last (common.serve_parameters), after its publishers; and it answers.
+    ready_when_served = {}
+    real = common.ParameterService
+
+    def served(node):
+        ready_when_served.setdefault(node.get_name(), []).append(hasattr(node, '_diag_pub'))
+        return real(node)
+
+    def early(node):
+        ready_when_served.setdefault(node.get_name(), []).append(False)
+        return real(node)
+
+    monkeypatch.setattr(common, 'ParameterService', served)
+    monkeypatch.setattr(rclpy.node, 'ParameterService', early)    # rclpy's own, at the top
+    for make in (WashoutFilterNode, InverseKinematicsNode, SensationEvaluatorNode,
+                 VehicleModelNode):
+        ros.add(make(context=ros.context))
+    # once each, ready
+    assert ready_when_served == {name: [True] for name in (
+        'washout_filter', 'inverse_kinematics', 'sensation_evaluator', 'vehicle_model')}
+    client = AsyncParameterClient(ros.helper, 'inverse_kinematics')
+    assert client.wait_for_services(timeout_sec=TIMEOUT_S)
+    future = common.answered(lambda: client.get_parameters(['rate_hz']),
+                             lambda t: ros.executor.spin_once(timeout_sec=t), TIMEOUT_S)
+    assert future is not None and future.result().values[0].double_value > 0
+
+
+class _Future:
+    def __init__(self, done):
+        self._done = done
+
+    def done(self):
+        return self._done
+
+
+def test_a_request_whose_answer_is_lost_is_sent_again():
+    # the first answer lost (the reply path not matched yet), the second one arrives
+    sent = []
+
+    def send():
+        sent.append(_Future(done=len(sent) > 0))
+        return sent[-1]
+
+    future = common.answered(send, lambda t: None, timeout_s=60.0, resend_s=0.001)
+    assert future is sent[1] and len(sent) == 2
+    # never answered: None once the time is up, having asked more than once
+    sent.clear()
+    assert common.answered(lambda: sent.append(_Future(False)) or sent[-1], lambda t: None,
+                           timeout_s=0.05, resend_s=0.01) is None
+    assert len(sent) > 1

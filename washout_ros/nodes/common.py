@@ -1102,6 +1102,31 @@ def serve_parameters(node):
     node._parameter_service = ParameterService(node)
 
 
+def answered(send, spin_once, timeout_s, resend_s=2.0):
+    """The future of a service request once answered, or None after ``timeout_s``.
+
+    ``send()`` sends the request and returns its future (``lambda: client.get_parameters(
+    names)``); ``spin_once(timeout_sec)`` spins whatever executor serves the client. A request
+    unanswered after ``resend_s`` is sent again: a server that answers before the client's
+    reply reader has matched it drops the answer (rmw_fastrtps waits 100 ms for the match,
+    then logs "failed to send response (timeout): client will not receive response";
+    ros2/rmw_fastrtps#467), and ``wait_for_service`` does not wait for that match. A node that
+    has just started answers at once, so the first request after ``wait_for_service`` is the
+    one that loses its answer (measured: CI's optimizer push test, twice). Use it for requests
+    whose repetition is harmless: reads, and sets of the same values.
+    """
+    deadline = time.monotonic() + timeout_s
+    while True:
+        future = send()
+        resend = min(deadline, time.monotonic() + resend_s)
+        while not future.done() and time.monotonic() < resend:
+            spin_once(0.02)
+        if future.done():
+            return future
+        if time.monotonic() >= deadline:
+            return None
+
+
 def make_executor(context=None):
     """The executor the nodes spin in: ``WASHOUT_ROS_EXECUTOR`` = ``events`` (default) or
     ``single``.

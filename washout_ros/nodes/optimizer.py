@@ -68,6 +68,7 @@ from washout_ros.core.fitness import fitness_settings
 from washout_ros.core.optimize import METHODS, minimize, settle
 from washout_ros.core.tuning import TuningFitness
 from washout_ros.nodes.common import (
+    answered,
     init_or_exit,
     params_file_problem,
     rcl_reason,
@@ -250,13 +251,6 @@ def write_result(result, settled, tuned, labels, output, history, info, notes=()
     atomic_write(history, json.dumps(doc, indent=2) + '\n')
 
 
-def _spin_until(node, future, timeout_s):
-    deadline = time.monotonic() + timeout_s
-    while not future.done() and time.monotonic() < deadline:
-        rclpy.spin_once(node, timeout_sec=0.05)
-    return future.done()
-
-
 def push_position(node, target, tuned, timeout_s=5.0):
     """Set every tuned parameter on ``target`` at once and read them back.
 
@@ -280,16 +274,20 @@ def push_position(node, target, tuned, timeout_s=5.0):
         return EXIT_NO_NODE, (f'no node {target!r} is running (no parameter service within '
                               f'{timeout_s:g} s); the result is written, pass it with '
                               '--params-file or run the optimizer again with the graph up')
-    future = client.set_parameters_atomically([Parameter(k, value=v)
-                                               for k, v in values.items()])
-    if not _spin_until(node, future, timeout_s):
+    def spin_once(timeout_sec):
+        rclpy.spin_once(node, timeout_sec=timeout_sec)
+
+    # a set whose answer was lost is sent again with the same values (common.answered)
+    future = answered(lambda: client.set_parameters_atomically(
+        [Parameter(k, value=v) for k, v in values.items()]), spin_once, timeout_s)
+    if future is None:
         return EXIT_NO_NODE, f'{target} did not answer the set within {timeout_s:g} s'
     answer = future.result().result
     if not answer.successful:
         return EXIT_REFUSED, f'{target} refused {shown}: {answer.reason}'
     names = list(values)
-    future = client.get_parameters(names)
-    if not _spin_until(node, future, timeout_s):
+    future = answered(lambda: client.get_parameters(names), spin_once, timeout_s)
+    if future is None:
         return EXIT_REFUSED, f'{target} did not answer the read-back within {timeout_s:g} s'
     for name, got in zip(names, future.result().values):
         want = values[name]
