@@ -16,7 +16,7 @@ setup(
     ],
     # What a ROS 2 install also satisfies (rosdep keys in package.xml); the ROS wheels and the
     # pinned versions for a pip install are in requirements.txt.
-    install_requires=['setuptools', 'numpy', 'scipy', 'numba', 'PyYAML', 'osqp'],
+    install_requires=['setuptools', 'numpy', 'scipy', 'numba', 'PyYAML', 'osqp', 'mcap'],
     zip_safe=False,
     maintainer='washout_ros maintainers',
     maintainer_email='washout-ros@example.com',

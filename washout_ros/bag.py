@@ -29,6 +29,15 @@ Decisions, each following what rosbag2 itself does (ros2/rosbag2, branch ``jazzy
   time are both the ``stamp_ns`` given to :meth:`BagWriter.write`; sequence numbers are 0, as
   rosbag2 writes them.
 - Messages come back in log-time order (ties in file order), as ``ros2 bag play`` sends them.
+
+What is read by whom: MCAP through the ``mcap`` package (:class:`_Mcap`: summary, chunks,
+decompression, CRCs), with the messages of a chunk located through its message index as arrays;
+sqlite3 through Python's ``sqlite3`` (:class:`_Sqlite3`, one query); ``sensor_msgs/Imu`` decoded
+in bulk (:func:`read_imu`), everything else by rclpy. Not ``rosbags`` (a test dependency, the
+independent reader of the tests): its ``Reader`` needs a ``metadata.yaml`` (no bare files, as
+Foxglove and ``mcap`` write them), adds four packages at run time (apsw among them), and
+reads the payloads 2.5 times as slowly as ``read_imu`` decodes them (``bench/replay_speed.py``
+prints both).
 """
 
 import copy
@@ -46,15 +55,18 @@ import sqlite3
 import struct
 import sys
 from typing import NamedTuple
-import zlib
 
+from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
+from mcap.opcode import Opcode
 from mcap.reader import make_reader
-from mcap.stream_reader import StreamReader
+from mcap.records import Chunk, Message
+from mcap.stream_reader import breakup_chunk, get_chunk_data_stream, StreamReader
 from mcap.writer import CompressionType, Writer
 import numpy as np
 from rclpy.serialization import deserialize_message, serialize_message
 import yaml
+from zstandard import ZstdError
 
 __all__ = [
     'BagError',
@@ -97,15 +109,10 @@ _DEFAULT_QOS = {
     'avoid_ros_namespace_conventions': False,
 }
 
-_OP_CHUNK = 0x06
-_PIP_NAME = {'zstd': 'zstandard', 'lz4': 'lz4'}
 _OP_MESSAGE = 0x05
 _OP_MESSAGE_INDEX = 0x07
 _MAGIC = b'\x89MCAP0\r\n'
-_U64 = struct.Struct('<Q')
 _U32 = struct.Struct('<I')
-_CHUNK_HEAD = struct.Struct('<QQQII')  # start, end, uncompressed size, crc, compression length
-_MSG_HEAD = struct.Struct('<BQHIQ')  # opcode, record length, channel, sequence, log time
 _INDEX_HEAD = struct.Struct('<BQHI')  # opcode, record length, channel, entries length
 _EMPTY_I64 = np.zeros(0, np.int64)
 
@@ -917,55 +924,14 @@ def _split_index(path):
 # Reading: MCAP
 
 
-def _zstd_codec(size):
-    """(decompress function, its error type) of the first zstd module found, or None."""
-    try:
-        import zstandard
-        return (lambda data: zstandard.decompress(data, size)), zstandard.ZstdError
-    except ImportError:
-        pass
-    try:
-        from compression import zstd  # Python >= 3.14
-    except ImportError:
-        try:
-            from backports import zstd
-        except ImportError:
-            return None
-    return zstd.decompress, zstd.ZstdError
-
-
-def _lz4_codec():
-    try:
-        import lz4.frame
-    except ImportError:
-        return None
-    return lz4.frame.decompress, RuntimeError
-
-
-def _decompress(compression, data, size, where):
-    """Uncompressed records of a chunk."""
-    if compression in ('', 'none'):
-        return data
-    if compression == 'zstd':
-        codec = _zstd_codec(size)
-    elif compression == 'lz4':
-        codec = _lz4_codec()
-    else:
-        raise BagError(f'{where}: unknown chunk compression {compression!r}; convert the bag '
-                       'with ros2 bag convert')
-    if codec is None:
-        raise BagError(f'{where}: chunks are {compression}-compressed; install the Python '
-                       f'package for it (pip install {_PIP_NAME[compression]})')
-    decompress, error_type = codec
-    try:
-        return decompress(data)
-    except (error_type, ValueError, MemoryError) as error:
-        raise BagError(f'{where}: damaged {compression} chunk ({error}); the file is '
-                       'corrupted, record or copy it again') from None
-
-
 class _Mcap:
-    """One MCAP file: header and summary through mcap.reader, chunks read directly."""
+    """One MCAP file, through the ``mcap`` package: its header and summary (``make_reader``),
+    each chunk's record and its decompression and CRC check (``Chunk.read``,
+    ``get_chunk_data_stream``), files without a chunk index (``StreamReader``) and chunks
+    without message indexes (``breakup_chunk``). Ours is only the location of a chunk's
+    messages from its message index records, vectorised (:meth:`_indexed`): a fixed layout
+    read as one array, where ``mcap``'s readers make one object per message
+    (``bench/replay_speed.py``: its ``iter_messages`` takes 12 times as long as ``read_imu``)."""
 
     def __init__(self, path):
         self.path = path
@@ -1035,7 +1001,7 @@ class _Mcap:
                 elif kind == 'Message':
                     messages.append((record.log_time, record.channel_id, record.data))
         except (McapError, struct.error, ValueError, KeyError, IndexError, EOFError,
-                UnicodeDecodeError, MemoryError, zlib.error) as error:
+                UnicodeDecodeError, MemoryError, RuntimeError, ZstdError) as error:
             raise self._corrupt(f'{type(error).__name__}: {error}') from None
         self._linear = (schemas, channels, messages)
 
@@ -1061,12 +1027,12 @@ class _Mcap:
             if not c.message_index_offsets or channel_ids & c.message_index_offsets.keys()]
         indexes.sort(key=lambda c: (c.message_start_time, c.chunk_start_offset))
         for index in indexes:
-            records = self._chunk_records(index)
+            chunk, records = self._chunk(index)
             if index.message_index_offsets:
-                located = self._indexed(index, records, channel_ids)
+                yield (index.message_start_time, records,
+                       *self._indexed(index, records, channel_ids))
             else:
-                located = self._walk(records, channel_ids)
-            yield (index.message_start_time, records, *located)
+                yield (index.message_start_time, *self._walk(chunk, channel_ids))
 
     def _indexed(self, index, records, channel_ids):
         """Locate messages through the chunk's message index records (no per-message Python)."""
@@ -1103,58 +1069,41 @@ class _Mcap:
         return (log_times[order], cids[order], offsets[order] + 31,
                 record_length[order] - 22)
 
-    def _chunk_records(self, index):
-        """Uncompressed record bytes of one chunk, CRC-checked."""
+    def _chunk(self, index):
+        """The chunk record at ``index`` (mcap's parser) and its records, uncompressed and
+        CRC-checked (mcap's decompression: zstd and lz4 through mcap's own dependencies)."""
         self.file.seek(index.chunk_start_offset)
-        raw = self.file.read(index.chunk_length)
-        if len(raw) != index.chunk_length or raw[0] != _OP_CHUNK:
-            raise self._corrupt(f'no chunk at offset {index.chunk_start_offset}')
         try:
-            _, _, uncompressed_size, crc, name_length = _CHUNK_HEAD.unpack_from(raw, 9)
-            pos = 9 + _CHUNK_HEAD.size
-            compression = raw[pos:pos + name_length].decode('utf-8')
-            pos += name_length
-            (records_length,) = _U64.unpack_from(raw, pos)
-        except (struct.error, UnicodeDecodeError):
-            raise self._corrupt(f'chunk header at offset {index.chunk_start_offset}') from None
-        pos += 8
-        if pos + records_length > len(raw):
-            raise self._corrupt(f'chunk at offset {index.chunk_start_offset} is cut short')
-        data = raw[pos:pos + records_length]
-        records = _decompress(compression, data, uncompressed_size, self.path)
-        if len(records) != uncompressed_size:
+            head = self.file.read(9)
+            if len(head) != 9 or head[0] != Opcode.CHUNK:
+                raise self._corrupt(f'no chunk at offset {index.chunk_start_offset}')
+            chunk = Chunk.read(ReadDataStream(self.file))
+            stream, size = get_chunk_data_stream(chunk, validate_crc=True)
+            records = stream.read(size)
+        except BagError:
+            raise
+        except (McapError, struct.error, ValueError, UnicodeDecodeError, MemoryError,
+                RuntimeError, ZstdError) as error:  # a CRC mismatch is a ValueError
+            raise self._corrupt(f'chunk at offset {index.chunk_start_offset}: '
+                                f'{type(error).__name__}: {error}') from None
+        if len(records) != chunk.uncompressed_size:
             raise self._corrupt(f'chunk at offset {index.chunk_start_offset} has the wrong size')
-        if crc and zlib.crc32(records) != crc:
-            raise self._corrupt(f'CRC mismatch in the chunk at offset {index.chunk_start_offset}')
-        return records
+        return chunk, records
 
-    def _walk(self, records, channel_ids):
-        """Locate messages by walking a chunk's records (chunks without message index)."""
-        log_times, cids, starts, lengths = [], [], [], []
-        end = len(records)
-        pos = 0
-        unpack_head = _MSG_HEAD.unpack_from
-        unpack_u64 = _U64.unpack_from
+    def _walk(self, chunk, channel_ids):
+        """(records, log times, channel ids, starts, lengths) of a chunk without message
+        index, through mcap's own record walk (rare, slower: one object per message)."""
         try:
-            while pos < end:
-                if records[pos] == _OP_MESSAGE:
-                    _, length, channel, _, log_time = unpack_head(records, pos)
-                    if channel in channel_ids:
-                        if length < 22:
-                            raise self._corrupt('message record too short')
-                        log_times.append(log_time)
-                        cids.append(channel)
-                        starts.append(pos + 31)
-                        lengths.append(length - 22)
-                else:
-                    (length,) = unpack_u64(records, pos + 1)
-                pos += 9 + length
-        except struct.error:
-            raise self._corrupt('record cut short inside a chunk') from None
-        if pos != end:
-            raise self._corrupt('record runs past the end of its chunk')
-        return (np.array(log_times, np.uint64).astype(np.int64), np.array(cids, np.int64),
-                np.array(starts, np.int64), np.array(lengths, np.int64))
+            messages = [r for r in breakup_chunk(chunk, validate_crc=True)
+                        if isinstance(r, Message) and r.channel_id in channel_ids]
+        except (McapError, struct.error, ValueError, UnicodeDecodeError, MemoryError,
+                RuntimeError, ZstdError) as error:
+            raise self._corrupt(f'{type(error).__name__}: {error}') from None
+        lengths = np.array([len(m.data) for m in messages], np.int64)
+        return (b''.join(m.data for m in messages),
+                np.array([m.log_time for m in messages], np.uint64).astype(np.int64),
+                np.array([m.channel_id for m in messages], np.int64),
+                np.concatenate(([0], np.cumsum(lengths)[:-1])).astype(np.int64), lengths)
 
     def topic_infos(self):
         """TopicInfo per channel id, counts from the statistics record (or counted)."""
