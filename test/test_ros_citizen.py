@@ -13,6 +13,7 @@ import signal
 import stat
 import subprocess
 import sys
+import threading
 import time
 import types
 
@@ -543,3 +544,33 @@ def test_a_request_whose_answer_is_lost_is_sent_again():
     assert common.answered(lambda: sent.append(_Future(False)) or sent[-1], lambda t: None,
                            timeout_s=0.05, resend_s=0.01) is None
     assert len(sent) > 1
+
+
+class _Logger:
+    def __init__(self):
+        self.lines = []
+        self.said = threading.Event()
+
+    def info(self, line):
+        self.lines.append(line)
+        self.said.set()
+
+
+class _Node:
+    def __init__(self):
+        self.logger = _Logger()
+
+    def get_logger(self):
+        return self.logger
+
+
+def test_a_long_warm_up_says_why_the_node_is_not_up_yet_and_a_short_one_nothing():
+    slow = _Node()
+    with common.loading_kernels(slow, after_s=0.0):
+        assert slow.logger.said.wait(30.0)       # said while the warm-up still runs
+    assert 'first start on this machine compiles it' in slow.logger.lines[0]
+    assert slow.logger.lines[1].startswith('compiled maths ready after ')
+    quick = _Node()
+    with common.loading_kernels(quick, after_s=600.0):
+        pass
+    assert quick.logger.lines == []

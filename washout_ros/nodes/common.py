@@ -41,6 +41,7 @@ and never replays stale samples.
 """
 
 import array
+from contextlib import contextmanager
 from dataclasses import dataclass
 import difflib
 import gc
@@ -48,6 +49,7 @@ import math
 import os
 import signal
 import sys
+import threading
 import time
 
 import numpy as np
@@ -1087,6 +1089,32 @@ class ShutdownSignals:
 
     def __bool__(self):
         return self.signum is not None
+
+
+@contextmanager
+def loading_kernels(node, after_s=2.0):
+    """Around a node's warm-up (the first call of each compiled kernel): if it takes longer
+    than ``after_s``, say on the log why the node is not up yet, and when it is.
+
+    numba caches what it compiles (``__pycache__`` beside the package, or ``NUMBA_CACHE_DIR``);
+    a first start on a machine compiles it: measured here, four nodes started together on
+    2 cores, the washout_filter 42.5 s, the others 2-11 s, against 1.6-4.3 s once cached
+    (the README, *The live graph*). A warm start logs nothing.
+    """
+    log = node.get_logger()
+    timer = threading.Timer(after_s, log.info, (
+        'loading the compiled maths; the first start on this machine compiles it (up to a '
+        'minute), later starts load it from the cache',))
+    timer.daemon = True
+    t0 = time.monotonic()
+    timer.start()
+    try:
+        yield
+    finally:
+        timer.cancel()
+        took = time.monotonic() - t0
+        if took > after_s:
+            log.info(f'compiled maths ready after {took:.1f} s')
 
 
 def serve_parameters(node):

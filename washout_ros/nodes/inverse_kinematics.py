@@ -95,6 +95,7 @@ from washout_ros.nodes.common import (
     connections_status,
     declare,
     DropCounter,
+    loading_kernels,
     LOW_RATE_QOS,
     MARKER_QOS,
     nice_spec,
@@ -164,14 +165,15 @@ class InverseKinematicsNode(Node):
         self.geometry = cfg.platform_geometry(p)
         self._limiter = PoseLimiter(self.geometry)
         # load the compiled kernels now, not on the first sample of the stream
-        PoseLimiter(self.geometry).step([0.0] * 6, 0.01)
-        markers.platform_joints_in_base(self.geometry, [0.0] * 6)
-        forward_kinematics(self.geometry, self.geometry.neutral_lengths_m)    # the fault fade
-        # ... exactly as the fade calls it (array lengths, warm start), and the fade itself
-        warm = NeutralFade(self.geometry.neutral_lengths_m, 10**9,
-                           self.geometry.neutral_lengths_m)
-        forward_kinematics(self.geometry, warm.value(5 * 10**8), np.zeros(6))
-        warm.done(0)
+        with loading_kernels(self):
+            PoseLimiter(self.geometry).step([0.0] * 6, 0.01)
+            markers.platform_joints_in_base(self.geometry, [0.0] * 6)
+            forward_kinematics(self.geometry, self.geometry.neutral_lengths_m)  # the fault fade
+            # ... exactly as the fade calls it (array lengths, warm start), and the fade
+            warm = NeutralFade(self.geometry.neutral_lengths_m, 10**9,
+                               self.geometry.neutral_lengths_m)
+            forward_kinematics(self.geometry, warm.value(5 * 10**8), np.zeros(6))
+            warm.done(0)
         self._first_dt_s = 1.0 / p['rate_hz']
         self._last_stamp_ns = None
         self._latest = None           # (stamp_ns, pose, lengths) of the last sample

@@ -62,6 +62,7 @@ from washout_ros.nodes.common import (
     connections_status,
     declare,
     DropCounter,
+    loading_kernels,
     LOW_RATE_QOS,
     nice_spec,
     node_factory,
@@ -130,7 +131,8 @@ class SensationEvaluatorNode(Node):
         self.occupants = cfg.occupants(p)
         self.perception = Perception(self.occupants, cfg.platform_centre(p), p['gravity_m_s2'],
                                      p['transfer.angular_acceleration_cutoff_hz'])
-        self._warm_up(p)
+        with loading_kernels(self):
+            self._warm_up(p)
         self._buffer_ns = int(p['vehicle_buffer_s'] * 1e9)
         self._vehicle = deque()        # (stamp_ns, f, w), stamps increasing
         self._held = None              # latest vehicle sample before the front of _vehicle

@@ -39,6 +39,7 @@ from washout_ros.nodes.common import (
     ConfigConsensus,
     connections_status,
     declare,
+    loading_kernels,
     LOW_RATE_QOS,
     run,
     serve_parameters,
@@ -121,9 +122,10 @@ class VehicleModelNode(Node):
             self._loop = p['scenario_loop']
         else:
             self._model = VehicleModel(vehicle_parameters(p))
-            scratch = VehicleModel(self._model.params)   # load the compiled kernel now
-            scratch.step(0, 0.0, 0.0)
-            scratch.step(1_000_000, 0.0, 0.0)
+            with loading_kernels(self):
+                scratch = VehicleModel(self._model.params)   # load the compiled kernel now
+                scratch.step(0, 0.0, 0.0)
+                scratch.step(1_000_000, 0.0, 0.0)
         self._wait_subscribers = p['start_after_subscribers']
         self._start_delay_ns = int(p['start_delay_s'] * 1e9)
         self._ready_since_ns = None

@@ -80,6 +80,7 @@ from washout_ros.nodes.common import (
     cueing_specs,
     declare,
     DropCounter,
+    loading_kernels,
     LOW_RATE_QOS,
     nice_spec,
     node_factory,
@@ -222,9 +223,11 @@ class WashoutFilterNode(Node):
         self._filter = self._make(config, r)
         self._source = self._filter
         # load the compiled kernels now (first and later samples), not on the stream
-        scratch = self._make(config, r)
-        for stamp_ns in (0, 1_000_000):
-            scratch.step(stamp_ns, (0.0, 0.0, config.washout.gravity_m_s2), (0.0, 0.0, 0.0))
+        with loading_kernels(self):
+            scratch = self._make(config, r)
+            for stamp_ns in (0, 1_000_000):
+                scratch.step(stamp_ns, (0.0, 0.0, config.washout.gravity_m_s2),
+                             (0.0, 0.0, 0.0))
         self._fallbacks_reported = 0
         self._ramp_ns = int(round(p['washout_position_ramp_s'] * 1e9))
         self._ramp = None
