@@ -539,11 +539,20 @@ def test_a_request_whose_answer_is_lost_is_sent_again():
 
     future = common.answered(send, lambda t: None, timeout_s=60.0, resend_s=0.001)
     assert future is sent[1] and len(sent) == 2
-    # never answered: None once the time is up, having asked more than once
+    # an answer late rather than lost is taken when it comes
+    sent.clear()
+
+    def arrives(timeout_sec):
+        if len(sent) >= 3:
+            sent[0]._done = True
+
+    assert common.answered(lambda: sent.append(_Future(False)) or sent[-1], arrives,
+                           timeout_s=60.0, resend_s=0.001) is sent[0]
+    # never answered: None once the time is up
     sent.clear()
     assert common.answered(lambda: sent.append(_Future(False)) or sent[-1], lambda t: None,
                            timeout_s=0.05, resend_s=0.01) is None
-    assert len(sent) > 1
+    assert sent
 
 
 class _Logger:

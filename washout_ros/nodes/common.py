@@ -1141,16 +1141,22 @@ def answered(send, spin_once, timeout_s, resend_s=2.0):
     ros2/rmw_fastrtps#467), and ``wait_for_service`` does not wait for that match. A node that
     has just started answers at once, so the first request after ``wait_for_service`` is the
     one that loses its answer (measured: CI's optimizer push test, twice). Use it for requests
-    whose repetition is harmless: reads, and sets of the same values.
+    whose repetition is harmless: reads, and sets of the same values. The first of the requests
+    sent to be answered is returned (an answer late rather than lost counts).
     """
     deadline = time.monotonic() + timeout_s
+    sent = []
     while True:
-        future = send()
+        sent.append(send())
         resend = min(deadline, time.monotonic() + resend_s)
-        while not future.done() and time.monotonic() < resend:
+        while time.monotonic() < resend:
+            for future in sent:
+                if future.done():
+                    return future
             spin_once(0.02)
-        if future.done():
-            return future
+        for future in sent:
+            if future.done():
+                return future
         if time.monotonic() >= deadline:
             return None
 
