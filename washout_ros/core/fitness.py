@@ -75,11 +75,12 @@ each with its own washout position and, when the filter is co-tuned
 the case P = 1, so nothing here re-codes it. Then, per particle, the steps of
 ``platform.limit_run`` (the commanded attitude's sines and cosines, which the washout step
 leaves behind, serve the kinematics and, when the limits did not cut, the head motion), and
-for the whole chunk at once ``perception.head_motion_kernel``'s arithmetic and the vestibular
-model, as banks of single-input blocks with shared coefficients (the recursion is
-``lti.foh_sample``'s term for term and the zero entries of the full matrices contribute exact
-zeros, so the result is that of ``ss_run`` on them, checked bit for bit in the tests), and the
-metrics. With ``angular_weight`` 0 (the default) the simulator's body rates and semicircular
+for the whole chunk at once the simulator head motion through ``perception``'s own helpers
+(``head_motion_inputs``, ``head_body_rates``, ``head_specific_force``, which
+``perception.head_motion_kernel`` runs for one copy) and the vestibular model, as banks of
+single-input blocks with shared coefficients (the recursion is ``lti.foh_sample``'s term for
+term and the zero entries of the full matrices contribute exact zeros, so the result is that
+of ``ss_run`` on them, checked bit for bit in the tests), and the metrics. With ``angular_weight`` 0 (the default) the simulator's body rates and semicircular
 canals feed nothing and are left out.
 
 Measured by ``bench/fitness_throughput.py`` against the landed code of the previous version,
@@ -99,7 +100,12 @@ from washout_ros.core import config as cfg
 from washout_ros.core.chain import simulate
 from washout_ros.core.errors import ConfigError, InputError
 from washout_ros.core.lti import bank_step, DiscretizationCache
-from washout_ros.core.perception import simulator_head_motion_system
+from washout_ros.core.perception import (
+    head_body_rates,
+    head_motion_inputs,
+    head_specific_force,
+    simulator_head_motion_system,
+)
 from washout_ros.core.platform import (
     _fill_rotation,
     _legs_rotated,
@@ -475,17 +481,8 @@ def _particles(wb, f, w, index, dt_s, t_s, joints, limits, neutral, hb, heads, h
                 usage[q] += abs(row[6 + j] - neutral[j])
                 lo[q, j] = min(lo[q, j], lengths[j])
                 hi[q, j] = max(hi[q, j], lengths[j])
-            # inputs of the simulator head motion (perception.head_motion_kernel)
-            for h in range(n_heads):
-                for i in range(3):
-                    u_h[3 * h + i, q] = row[i] + (rot[i, 0] * heads[h, 0]
-                                                  + rot[i, 1] * heads[h, 1]
-                                                  + rot[i, 2] * heads[h, 2])
-            u_h[3 * n_heads, q] = row[3]
-            u_h[3 * n_heads + 1, q] = row[4]
-            u_h[3 * n_heads + 2, q] = row[5]
-            for i in range(3):
-                u_h[3 * n_heads + 3 + i, q] = rot[2, i] * gravity
+            # inputs of the simulator head motion (as perception.head_motion_kernel makes them)
+            head_motion_inputs(row, rot, heads, gravity, u_h, q)
             if k == 0:
                 # derivative states at the steady state of the first pose
                 for i in range(h_ss.shape[0]):
@@ -497,20 +494,14 @@ def _particles(wb, f, w, index, dt_s, t_s, joints, limits, neutral, hb, heads, h
         bank_step(hb[:7], hb[8][k], u_h, xs_h, ups_h, k > 0, y_h)
         if angular:
             for q in range(n_p):
-                cr, sr, cp, sp = trig[0, q], trig[1, q], trig[2, q], trig[3, q]
-                dr, dp, dy = y_h[3 * n_heads, q], y_h[3 * n_heads + 1, q], y_h[3 * n_heads + 2, q]
-                u_v[3, q] = dr - sp * dy
-                u_v[4, q] = cr * dp + sr * cp * dy
-                u_v[5, q] = -sr * dp + cr * cp * dy
+                u_v[3, q], u_v[4, q], u_v[5, q] = head_body_rates(
+                    trig[0, q], trig[1, q], trig[2, q], trig[3, q], y_h, n_heads, q)
         wk = weights_dt[k]
         for h in range(n_heads):
             for q in range(n_p):
-                a0 = y_h[3 * h, q]
-                a1 = y_h[3 * h + 1, q]
-                a2 = y_h[3 * h + 2, q]
                 for i in range(3):
-                    u_v[i, q] = (rots[i, q] * a0 + rots[3 + i, q] * a1 + rots[6 + i, q] * a2
-                                 + y_h[3 * n_heads + 3 + i, q])
+                    u_v[i, q] = head_specific_force(rots[i, q], rots[3 + i, q], rots[6 + i, q],
+                                                    y_h, h, n_heads, q, i)
             if k == 0:
                 # otolith states at the steady state of the first specific force
                 for q in range(n_p):

@@ -154,43 +154,66 @@ def simulator_head_motion_system(n_heads, cutoff_hz):
                                                   + [lag] * 3))
 
 
+@numba.njit(cache=True, inline='always')
+def head_motion_inputs(pose, rot, heads, gravity, u, q):
+    """Column ``q`` of ``u`` (3 H + 6, P): the inputs of :func:`simulator_head_motion_system`
+    for the platform ``pose`` (``pose[0:6]``, its rotation ``rot``): each head's position in
+    the base frame, the angles, and gravity in the platform frame (``R^T g``, its z row)."""
+    n_heads = heads.shape[0]
+    for h in range(n_heads):
+        for i in range(3):
+            u[3 * h + i, q] = pose[i] + (rot[i, 0] * heads[h, 0] + rot[i, 1] * heads[h, 1]
+                                         + rot[i, 2] * heads[h, 2])
+    u[3 * n_heads, q] = pose[3]
+    u[3 * n_heads + 1, q] = pose[4]
+    u[3 * n_heads + 2, q] = pose[5]
+    for i in range(3):
+        u[3 * n_heads + 3 + i, q] = rot[2, i] * gravity
+
+
+@numba.njit(cache=True, inline='always')
+def head_body_rates(cr, sr, cp, sp, y, n_heads, q):
+    """Body rates of ``R = Rz Ry Rx`` from the Euler rates in column ``q`` of the head-motion
+    system's output ``y`` (rows ``3 H .. 3 H + 2``), from the cosines and sines of roll and
+    pitch."""
+    dr, dp, dy = y[3 * n_heads, q], y[3 * n_heads + 1, q], y[3 * n_heads + 2, q]
+    return dr - sp * dy, cr * dp + sr * cp * dy, -sr * dp + cr * cp * dy
+
+
+@numba.njit(cache=True, inline='always')
+def head_specific_force(r0, r1, r2, y, h, n_heads, q, i):
+    """Component ``i`` of head ``h``'s specific force in the platform frame: its acceleration
+    (column ``q`` of ``y``) rotated by ``R^T`` (``r0, r1, r2`` = ``R[0, i], R[1, i], R[2,
+    i]``), plus the lagged gravity."""
+    return (r0 * y[3 * h, q] + r1 * y[3 * h + 1, q] + r2 * y[3 * h + 2, q]
+            + y[3 * n_heads + 3 + i, q])
+
+
 @numba.njit(cache=True)
 def head_motion_kernel(phi, p, q, c, d, index, poses, heads, gravity, x, u_prev, primed, out):
     """Simulator head motion for a block: ``out`` (N, H, 6) = specific force (3), rates (3)."""
     n = poses.shape[0]
     n_heads = heads.shape[0]
     m = 3 * n_heads + 6
-    u = np.empty(m)
-    y = np.empty(m)
+    # columns of one copy (the helpers' layout, copies last), their rows for foh_sample
+    u2 = np.empty((m, 1))
+    y2 = np.empty((m, 1))
+    u = u2.reshape(m)
+    y = y2.reshape(m)
     rot = np.empty((3, 3))
     for k in range(n):
-        roll, pitch, yaw = poses[k, 3], poses[k, 4], poses[k, 5]
-        rotation_into(roll, pitch, yaw, rot)
+        roll, pitch = poses[k, 3], poses[k, 4]
+        rotation_into(roll, pitch, poses[k, 5], rot)
         cr, sr = np.cos(roll), np.sin(roll)
         cp, sp = np.cos(pitch), np.sin(pitch)
-        for h in range(n_heads):
-            for i in range(3):
-                u[3 * h + i] = poses[k, i] + (rot[i, 0] * heads[h, 0] + rot[i, 1] * heads[h, 1]
-                                              + rot[i, 2] * heads[h, 2])
-        u[3 * n_heads] = roll
-        u[3 * n_heads + 1] = pitch
-        u[3 * n_heads + 2] = yaw
-        for i in range(3):
-            u[3 * n_heads + 3 + i] = rot[2, i] * gravity
+        head_motion_inputs(poses[k], rot, heads, gravity, u2, 0)
         j = index[k]
         foh_sample(phi[j], p[j], q[j], c, d, x, u_prev, u, y, primed or k > 0)
-        dr, dp, dy = y[3 * n_heads], y[3 * n_heads + 1], y[3 * n_heads + 2]
-        # body rates of R = Rz Ry Rx from Euler rates
-        w0 = dr - sp * dy
-        w1 = cr * dp + sr * cp * dy
-        w2 = -sr * dp + cr * cp * dy
+        w0, w1, w2 = head_body_rates(cr, sr, cp, sp, y2, n_heads, 0)
         for h in range(n_heads):
-            a0 = y[3 * h]
-            a1 = y[3 * h + 1]
-            a2 = y[3 * h + 2]
             for i in range(3):
-                out[k, h, i] = (rot[0, i] * a0 + rot[1, i] * a1 + rot[2, i] * a2
-                                + y[3 * n_heads + 3 + i])
+                out[k, h, i] = head_specific_force(rot[0, i], rot[1, i], rot[2, i], y2, h,
+                                                   n_heads, 0, i)
             out[k, h, 3] = w0
             out[k, h, 4] = w1
             out[k, h, 5] = w2
