@@ -719,3 +719,32 @@ def test_error_sqlite_and_bad_metadata(tmp_path):
 def test_errors_are_value_errors():
     assert issubclass(BagError, ValueError)
     assert Path(bag.__file__).name == 'bag.py'
+
+
+@pytest.mark.parametrize('compression', [CompressionType.LZ4, CompressionType.ZSTD])
+def test_compressed_chunks_and_an_unknown_compression(tmp_path, compression):
+    # lz4 and zstd chunks decompress through mcap; a compression mcap does not know must not
+    # be taken for uncompressed data (mcap's get_chunk_data_stream would)
+    rng = np.random.default_rng(9)
+    file = tmp_path / 'c.mcap'
+    written = []
+    with open(file, 'wb') as stream:
+        writer = McapWriter(stream, compression=compression, chunk_size=4096)
+        writer.start(profile='ros2', library='test')
+        schema = writer.register_schema('sensor_msgs/msg/Imu', 'ros2msg',
+                                        bag.message_definition('sensor_msgs/msg/Imu').encode())
+        channel = writer.register_channel('/vehicle/imu', 'cdr', schema)
+        for i in range(200):
+            msg = make_imu(rng, 10**9 + i, 'imu')
+            writer.add_message(channel, 100 + i, serialize_message(msg), 100 + i)
+            written.append(msg)
+        writer.finish()
+    got = bag.read_imu(file)
+    np.testing.assert_array_equal(got.angular_velocity, [
+        [m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z] for m in written])
+    name = compression.name.lower().encode()
+    data = file.read_bytes()
+    assert data.count(name) > 1
+    file.write_bytes(data.replace(name, b'x' * len(name)))
+    with pytest.raises(BagError, match=r"unknown chunk compression 'x+'; convert the bag"):
+        bag.read_imu(file)

@@ -115,6 +115,8 @@ _MAGIC = b'\x89MCAP0\r\n'
 _U32 = struct.Struct('<I')
 _INDEX_HEAD = struct.Struct('<BQHI')  # opcode, record length, channel, entries length
 _EMPTY_I64 = np.zeros(0, np.int64)
+#: The chunk compressions of the MCAP specification ('' for none), which mcap decompresses
+_COMPRESSIONS = ('', 'zstd', 'lz4')
 
 # CDR layout of sensor_msgs/Imu after the frame id: 37 float64 (orientation xyzw, its covariance,
 # angular velocity, its covariance, linear acceleration, its covariance).
@@ -1078,6 +1080,9 @@ class _Mcap:
             if len(head) != 9 or head[0] != Opcode.CHUNK:
                 raise self._corrupt(f'no chunk at offset {index.chunk_start_offset}')
             chunk = Chunk.read(ReadDataStream(self.file))
+            if chunk.compression not in _COMPRESSIONS:   # mcap would take it as uncompressed
+                raise BagError(f'{self.path}: unknown chunk compression {chunk.compression!r}; '
+                               'convert the bag with ros2 bag convert')
             stream, size = get_chunk_data_stream(chunk, validate_crc=True)
             records = stream.read(size)
         except BagError:
