@@ -80,8 +80,9 @@ for the whole chunk at once the simulator head motion through ``perception``'s o
 ``perception.head_motion_kernel`` runs for one copy) and the vestibular model, as banks of
 single-input blocks with shared coefficients (the recursion is ``lti.foh_sample``'s term for
 term and the zero entries of the full matrices contribute exact zeros, so the result is that
-of ``ss_run`` on them, checked bit for bit in the tests), and the metrics. With ``angular_weight`` 0 (the default) the simulator's body rates and semicircular
-canals feed nothing and are left out.
+of ``ss_run`` on them, checked bit for bit in the tests), and the metrics. With
+``angular_weight`` 0 (the default) the simulator's body rates and semicircular canals feed
+nothing and are left out.
 
 Measured by ``bench/fitness_throughput.py`` against the landed code of the previous version,
 which precomputed the washout's linear responses in ``r_w`` and re-coded its non-linear steps
