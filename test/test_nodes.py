@@ -565,13 +565,16 @@ def test_inverse_kinematics_node_stays_within_limits(ros):
     assert_allclose(lengths, ref.lengths_m, rtol=0, atol=1e-12)
     assert_allclose(rates, ref.rates_m_s, rtol=0, atol=1e-9)
     assert (ref.report[:, 0] < 1.0).any()            # the test did reach the limits
-    assert ros.spin_until(lambda: _diag_values(diags, 'actuator limits') is not None
-                          and markers)
+    # a report published after the samples (one published before them says all is well)
+
+    def values():
+        return [v for m in diags for st in m.status for v in st.values]
+
+    assert ros.spin_until(lambda: markers and any(
+        v.key == 'cut_translation' and int(v.value) > 0 for v in values()))
     levels = [st.level for m in diags for st in m.status]
     assert max(levels) >= DiagnosticStatus.WARN
-    values = [v for m in diags for st in m.status for v in st.values]
-    assert any(v.key == 'cut_translation' and int(v.value) > 0 for v in values)
-    assert any(v.key == 'dropped_not_finite' and v.value == '1' for v in values)
+    assert any(v.key == 'dropped_not_finite' and v.value == '1' for v in values())
     legs = markers[-1].markers[2]
     assert len(markers[-1].markers) == 3 and len(legs.points) == 12 and len(legs.colors) == 12
 
