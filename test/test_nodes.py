@@ -385,9 +385,13 @@ def test_washout_node_equals_the_offline_filter_and_drops_bad_samples(ros):
     assert_allclose(got, ref.pose, rtol=0, atol=1e-12)
     rates = np.array([cv.twist_to_rates(m, q)[1] for m, q in zip(twists, ref.pose)])
     assert_allclose(rates, ref.pose_rate, rtol=0, atol=1e-12)
-    assert ros.spin_until(lambda: _diag_values(diags, 'washout') is not None)
-    _, _, values = _diag_values(diags, 'washout')
-    assert values['dropped_not_finite'] == '1' and values['dropped_stamp_not_increasing'] == '1'
+    # a report published after the drops (the latest one may predate them)
+
+    def drops():
+        got = _diag_values(diags, 'washout')
+        return got and (got[2]['dropped_not_finite'], got[2]['dropped_stamp_not_increasing'])
+
+    assert ros.spin_until(lambda: drops() == ('1', '1')), drops()
 
 
 def test_diagnostics_say_which_inputs_and_outputs_are_matched(ros):
