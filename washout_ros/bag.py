@@ -117,6 +117,10 @@ _INDEX_HEAD = struct.Struct('<BQHI')  # opcode, record length, channel, entries 
 _EMPTY_I64 = np.zeros(0, np.int64)
 #: The chunk compressions of the MCAP specification ('' for none), which mcap decompresses
 _COMPRESSIONS = ('', 'zstd', 'lz4')
+#: What mcap's readers raise on damaged data (a CRC mismatch is a ValueError, a damaged lz4
+#: frame a RuntimeError)
+_DAMAGED = (McapError, struct.error, ValueError, KeyError, IndexError, EOFError,
+            UnicodeDecodeError, MemoryError, RuntimeError, ZstdError)
 
 # CDR layout of sensor_msgs/Imu after the frame id: 37 float64 (orientation xyzw, its covariance,
 # angular velocity, its covariance, linear acceleration, its covariance).
@@ -964,8 +968,7 @@ class _Mcap:
             reader = make_reader(self.file)
             self.profile = reader.get_header().profile
             self.summary = reader.get_summary()
-        except (McapError, struct.error, ValueError, KeyError, IndexError, EOFError,
-                UnicodeDecodeError, MemoryError) as error:
+        except _DAMAGED as error:
             raise BagError(f'{self.path}: corrupted MCAP summary ({type(error).__name__}: '
                            f'{error}); recover it with `mcap recover` or record it again'
                            ) from None
@@ -1002,8 +1005,7 @@ class _Mcap:
                     channels[record.id] = record
                 elif kind == 'Message':
                     messages.append((record.log_time, record.channel_id, record.data))
-        except (McapError, struct.error, ValueError, KeyError, IndexError, EOFError,
-                UnicodeDecodeError, MemoryError, RuntimeError, ZstdError) as error:
+        except _DAMAGED as error:
             raise self._corrupt(f'{type(error).__name__}: {error}') from None
         self._linear = (schemas, channels, messages)
 
@@ -1029,8 +1031,9 @@ class _Mcap:
             if not c.message_index_offsets or channel_ids & c.message_index_offsets.keys()]
         indexes.sort(key=lambda c: (c.message_start_time, c.chunk_start_offset))
         for index in indexes:
-            chunk, records = self._chunk(index)
+            chunk = self._chunk(index)
             if index.message_index_offsets:
+                records = self._records(index, chunk)
                 yield (index.message_start_time, records,
                        *self._indexed(index, records, channel_ids))
             else:
@@ -1072,37 +1075,42 @@ class _Mcap:
                 record_length[order] - 22)
 
     def _chunk(self, index):
-        """The chunk record at ``index`` (mcap's parser) and its records, uncompressed and
-        CRC-checked (mcap's decompression: zstd and lz4 through mcap's own dependencies)."""
+        """The chunk record at ``index``, through mcap's parser."""
         self.file.seek(index.chunk_start_offset)
         try:
             head = self.file.read(9)
             if len(head) != 9 or head[0] != Opcode.CHUNK:
                 raise self._corrupt(f'no chunk at offset {index.chunk_start_offset}')
             chunk = Chunk.read(ReadDataStream(self.file))
-            if chunk.compression not in _COMPRESSIONS:   # mcap would take it as uncompressed
-                raise BagError(f'{self.path}: unknown chunk compression {chunk.compression!r}; '
-                               'convert the bag with ros2 bag convert')
+        except _DAMAGED as error:
+            raise self._corrupt(f'chunk at offset {index.chunk_start_offset}: '
+                                f'{type(error).__name__}: {error}') from None
+        if chunk.compression not in _COMPRESSIONS:   # mcap would take it as uncompressed
+            raise BagError(f'{self.path}: unknown chunk compression {chunk.compression!r}; '
+                           'convert the bag with ros2 bag convert')
+        return chunk
+
+    def _records(self, index, chunk):
+        """A chunk's records, uncompressed and CRC-checked by mcap (zstd and lz4 through its
+        own dependencies)."""
+        try:
             stream, size = get_chunk_data_stream(chunk, validate_crc=True)
             records = stream.read(size)
-        except BagError:
-            raise
-        except (McapError, struct.error, ValueError, UnicodeDecodeError, MemoryError,
-                RuntimeError, ZstdError) as error:  # a CRC mismatch is a ValueError
+        except _DAMAGED as error:
             raise self._corrupt(f'chunk at offset {index.chunk_start_offset}: '
                                 f'{type(error).__name__}: {error}') from None
         if len(records) != chunk.uncompressed_size:
             raise self._corrupt(f'chunk at offset {index.chunk_start_offset} has the wrong size')
-        return chunk, records
+        return records
 
     def _walk(self, chunk, channel_ids):
         """(records, log times, channel ids, starts, lengths) of a chunk without message
-        index, through mcap's own record walk (rare, slower: one object per message)."""
+        index, through mcap's own record walk, which also decompresses and CRC-checks it
+        (rare, slower: one object per message)."""
         try:
             messages = [r for r in breakup_chunk(chunk, validate_crc=True)
                         if isinstance(r, Message) and r.channel_id in channel_ids]
-        except (McapError, struct.error, ValueError, UnicodeDecodeError, MemoryError,
-                RuntimeError, ZstdError) as error:
+        except _DAMAGED as error:
             raise self._corrupt(f'{type(error).__name__}: {error}') from None
         lengths = np.array([len(m.data) for m in messages], np.int64)
         return (b''.join(m.data for m in messages),
