@@ -169,7 +169,7 @@ class InverseKinematicsNode(Node):
             PoseLimiter(self.geometry).step([0.0] * 6, 0.01)
             markers.platform_joints_in_base(self.geometry, [0.0] * 6)
             forward_kinematics(self.geometry, self.geometry.neutral_lengths_m)  # the fault fade
-            # ... exactly as the fade calls it (array lengths, warm start), and the fade
+            # ... exactly as the fade calls it (array lengths, warm start), and the fade itself
             warm = NeutralFade(self.geometry.neutral_lengths_m, 10**9,
                                self.geometry.neutral_lengths_m)
             forward_kinematics(self.geometry, warm.value(5 * 10**8), np.zeros(6))
