@@ -13,7 +13,6 @@ import signal
 import subprocess
 import sys
 import tempfile
-import time
 
 import numpy as np
 from numpy.testing import assert_allclose
@@ -48,13 +47,6 @@ def _optimizer(domain, *ros_params, plain=(), timeout=90):
         cmd += ['-p', p]
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
-
-
-def _spin_until(executor, condition, timeout_s):
-    deadline = time.monotonic() + timeout_s
-    while not condition() and time.monotonic() < deadline:
-        executor.spin_once(timeout_sec=0.02)
-    return condition()
 
 
 def _get(executor, client, names):
