@@ -60,3 +60,33 @@ def test_exact_pitch_with_lever_arms_is_perceived_exactly(rate_hz):
         span = np.abs(pvf[:, :2] - pvf[0, :2]).max()
         assert np.abs(pvf - psf).max() < 5e-3 * span
         assert np.abs(pvw - psw).max() < 3e-3 * np.abs(pvw).max()
+
+
+def test_a_noisy_first_sample_does_not_bias_the_measures():
+    # Road noise (zero mean) on heave and a platform standing still. Both occupants, and the
+    # baseline, start from the state of the vehicle's first sample, so the error is the
+    # vestibular model's response to the input difference alone: the MSE and the standing-
+    # still MSE equal the response of a model at rest (zero state) to f - g. Primed at a noise
+    # sample on one side only, the otoliths' slow adaptation (about 5 s) made a perceived
+    # offset the platform cannot render (half of motorway_rough's heave MSE).
+    from washout_ros.core.vestibular import VestibularModel
+    t = np.arange(2001) / 100.0
+    noise = np.random.default_rng(4).normal(0.0, 0.4, t.size)
+    noise[0] = 0.8                          # a first sample well off the mean
+    f = np.zeros((t.size, 3))
+    f[:, 2] = G + noise
+    w = np.zeros((t.size, 3))
+    occupant = Occupant('o', 'crew', (0.0, 0.0, 0.0))
+    perception = Perception([occupant], (0.0, 0.0, 0.0), G, 20.0)
+    out = perception.run(t, f, w, np.zeros((t.size, 6)))
+    fid = perception.fidelity['o'].result()
+    vf = out.head['o'][0]
+    rest = VestibularModel()
+    rest.reset(specific_force0=[0.0, 0.0, 0.0])
+    dt_ns = np.full(t.size, 10_000_000, dtype=np.int64)
+    error, _ = rest.run(dt_ns, vf - (0.0, 0.0, G), w)
+    expected = np.mean(error[1:, 2] ** 2)   # the first sample closes no interval
+    assert fid.mse[2] == pytest.approx(expected, rel=1e-9)
+    assert fid.still_mse[2] == pytest.approx(expected, rel=1e-9)
+    # without the shared start the offset alone would be about as large as the noise's own
+    assert abs(np.mean(error[:, 2])) < 0.02

@@ -16,8 +16,10 @@ Correlation
     correlation; it is reported as 0 (not NaN), so a fitness can use it.
 The platform standing still
     Every MSE comes with the MSE of a platform that stays at neutral, whose occupant perceives
-    ``still`` (``[0, 0, g, 0, 0, 0]``: the steady state of the vestibular model at 1 g), and the
-    ratio of the two. A ratio above 1 means the cueing is worse than not moving at all.
+    ``still``: given per sample (:class:`~washout_ros.core.perception.Perception` gives what
+    that occupant perceives from the vehicle occupant's initial state), else the constant
+    ``[0, 0, g, 0, 0, 0]``, the steady state of the vestibular model at 1 g; and the ratio of
+    the two. A ratio above 1 means the cueing is worse than not moving at all.
 Delay
     The lag (s) of the best cross-covariance of vehicle and simulator perception, within
     ``+/- max_lag_s`` (default 1 s); positive when the simulator is late, negative when it leads
@@ -222,10 +224,13 @@ class FidelityAccumulator:
         self._lag_b = np.zeros((lags, n))
         self._lag_n = np.zeros(lags)
 
-    def update(self, dt_s, vehicle, simulator):
-        """Add samples: ``dt_s`` (N,) intervals (s), ``vehicle`` and ``simulator`` (N, 6)."""
+    def update(self, dt_s, vehicle, simulator, still=None):
+        """Add samples: ``dt_s`` (N,) intervals (s), ``vehicle`` and ``simulator`` (N, 6);
+        ``still`` (N, 6), what the occupant of a platform standing still perceives at those
+        samples (default: the constant ``still`` of the constructor)."""
         a = np.asarray(vehicle, dtype=float)
         b = np.asarray(simulator, dtype=float)
+        still = self.still if still is None else np.asarray(still, dtype=float)
         if a.shape[0] == 0:
             return
         dt = np.asarray(dt_s, dtype=float).reshape(-1)
@@ -235,8 +240,8 @@ class FidelityAccumulator:
             # sums about the first sample keep the variance exact for signals with a large
             # mean (specific force z is ~ 9.81 with small variations)
             self._shift = (a[0].copy(), b[0].copy())
-        dev_a = a - self.still
-        dev_b = b - self.still
+        dev_a = a - still
+        dev_b = b - still
         self._sq += dt @ (a - b) ** 2
         self._sq_still += dt @ dev_a ** 2
         thr = self.thresholds

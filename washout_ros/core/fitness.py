@@ -362,7 +362,7 @@ def _block_ss(b, u, x, copies):
 # error_model='numpy': no zero-division checks in the hot loop (every interval is > 0 here).
 @numba.njit(cache=True, error_model='numpy')
 def _particles(wb, f, w, index, dt_s, t_s, joints, limits, neutral, hb, heads, h_ss, vb,
-               oto_ss, veh_f, veh_w, veh_stats, weights_dt, angular, out):
+               oto0, veh_f, veh_w, veh_stats, weights_dt, angular, out):
     """Metrics of P copies of the chain on one trajectory, in lockstep; ``out``
     (P, 15 + 3 H) receives them.
 
@@ -428,7 +428,7 @@ def _particles(wb, f, w, index, dt_s, t_s, joints, limits, neutral, hb, heads, h
     for g in range(vb[7].shape[0]):
         for i in range(vb[7].shape[1]):
             n_v = max(n_v, vb[7][g, i] + 1)
-    x_v = np.zeros(max(n_v, oto_ss.shape[0]))
+    x_v = np.zeros(max(n_v, oto0.shape[1]))
     u_v = np.empty((6, n_p))
     y_v = np.empty((6, n_p))
     xs_v = np.empty((n_heads, vb[7].shape[0], 3, n_p))
@@ -504,15 +504,12 @@ def _particles(wb, f, w, index, dt_s, t_s, joints, limits, neutral, hb, heads, h
                     u_v[i, q] = head_specific_force(rots[i, q], rots[3 + i, q], rots[6 + i, q],
                                                     y_h, h, n_heads, q, i)
             if k == 0:
-                # otolith states at the steady state of the first specific force
+                # otoliths where the vehicle occupant's start (perception, *One initial state*)
                 for q in range(n_p):
                     for i in range(x_v.shape[0]):
                         x_v[i] = 0.0
-                    for i in range(oto_ss.shape[0]):
-                        acc = 0.0
-                        for j in range(3):
-                            acc += oto_ss[i, j] * u_v[j, q]
-                        x_v[i] = acc
+                    for i in range(oto0.shape[1]):
+                        x_v[i] = oto0[h, i]
                     _bank_state(vb, x_v, xs_v[h], q)
             bank_step(vb[:7], vb[8][k], u_v, xs_v[h], ups_v[h], k > 0, y_v)
             for i in range(3):
@@ -556,7 +553,7 @@ def _chunk_bank(b, c):
 
 @numba.njit(cache=True, parallel=True)
 def _swarm(deriv, att, trans, copies, inertial, wstate, f, w, index, dt_s, t_s, joints, limits,
-           neutral, hb, heads, h_ss, vb, oto_ss, veh_f, veh_w, veh_stats, weights_dt, angular,
+           neutral, hb, heads, h_ss, vb, oto0, veh_f, veh_w, veh_stats, weights_dt, angular,
            out):
     # One lockstep chunk of particles per thread: every per-particle array has the chunk as
     # its leading axis (WashoutFitness.raw_metrics). Each thread copies its chunk: views of
@@ -569,7 +566,7 @@ def _swarm(deriv, att, trans, copies, inertial, wstate, f, w, index, dt_s, t_s, 
                wstate[3][c].copy(), wstate[4][c].copy(), wstate[5][c].copy(),
                wstate[6][c].copy(), wstate[7][c].copy()))
         _particles(wb, f, w, index, dt_s, t_s, joints, limits, neutral, hb, heads, h_ss, vb,
-                   oto_ss, veh_f, veh_w, veh_stats, weights_dt, angular, out[c])
+                   oto0, veh_f, veh_w, veh_stats, weights_dt, angular, out[c])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -923,6 +920,8 @@ class WashoutFitness:
         vest = _block_stacks(self._vest_system, self._vest_cache, dv,
                              None if self._angular else range(3))
         veh_f = np.ascontiguousarray([ref.perceived[nm][0] for nm in self.names])
+        # the simulator's otoliths start where the vehicle's do (Perception.run)
+        oto0 = np.ascontiguousarray([self._oto_ss @ ref.head[nm][0][0] for nm in self.names])
         veh_w = np.ascontiguousarray([ref.perceived[nm][1] for nm in self.names])
         mean_f = veh_f.mean(axis=1)
         var_f = ((veh_f - mean_f[:, None, :]) ** 2).sum(axis=(1, 2))
@@ -932,7 +931,7 @@ class WashoutFitness:
         weights_dt /= weights_dt.sum()
         arrays = (f, w, index.astype(np.int64).reshape(-1), np.ascontiguousarray(dt_s),
                   np.ascontiguousarray((stamps - stamps[0]) * 1e-9), self._joints, self._limits,
-                  self._neutral, hb, self._heads, self._head_ss, vest, self._oto_ss, veh_f,
+                  self._neutral, hb, self._heads, self._head_ss, vest, oto0, veh_f,
                   veh_w, veh_stats, weights_dt, self._angular)
         common = reference_metrics(ref, self.names, self.config.platform)
         return _Trajectory(stamps, f, w, ref, arrays, common, keys, banks)

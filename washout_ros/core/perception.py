@@ -29,6 +29,18 @@ In the simulator
 
 Both sides run the same vestibular model, so vehicle and simulator perception are comparable
 sample by sample; :mod:`washout_ros.core.fidelity` compares them.
+
+One initial state
+-----------------
+The occupant in the vehicle, the one in the simulator and the one on a platform standing still
+(the baseline of every ratio) start with their vestibular models in one state: the otoliths
+settled on the vehicle's first sample at that head, the canals at rest. The model is linear,
+so the measured error is then the model's response to the difference of what the two heads
+feel, and nothing else (as in the MPC's model of the error, :mod:`washout_ros.core.mpc`). Each
+side settled on its own first sample, as before, made a rough road's first sample, a noise
+value, look sustained for ever: the otoliths adapted away from it over seconds, a perceived
+offset no platform can render, that was half of motorway_rough's heave error for every method
+and for standing still (README, *Decisions where the paper is loose*).
 """
 
 from dataclasses import dataclass, field
@@ -286,8 +298,10 @@ class Perception:
         self._sim_u = np.zeros(self._sim_system.n_inputs)
         self._primed = False
         self._last_stamp_ns = None
-        self._vest = {name: (VestibularModel(**self._vestibular_kwargs),
-                             VestibularModel(**self._vestibular_kwargs)) for name in self.names}
+        # per occupant: in the vehicle, in the simulator, and on a platform standing still
+        # (the baseline), all three from one initial state (module doc, *One initial state*)
+        self._vest = {name: tuple(VestibularModel(**self._vestibular_kwargs) for _ in range(3))
+                      for name in self.names}
         self.fidelity = {name: FidelityAccumulator(**self._fidelity_kwargs)
                          for name in self.names}
 
@@ -329,7 +343,8 @@ class Perception:
             return PerceptionOutput(dict.fromkeys(self.names, four),
                                     dict.fromkeys(self.names, four))
         dt_ns = block_intervals(stamps, self._last_stamp_ns if self._primed else None)
-        if not self._primed:
+        first = not self._primed
+        if first:
             self._vehicle.reset(self._vehicle.system.steady_state(np.concatenate([f[0], w[0]])))
             self._init_sim_state(poses[0])
         lagged = self._vehicle.run(dt_ns, np.hstack([f, w]))
@@ -349,13 +364,25 @@ class Perception:
             vf = transfer(f_lag, w_lag, dw, self.heads_vehicle[h])
             sf = np.ascontiguousarray(sim[:, h, :3])
             sw = np.ascontiguousarray(sim[:, h, 3:])
-            vest_v, vest_s = self._vest[name]
+            vest_v, vest_s, vest_still = self._vest[name]
+            if first:
+                for model in self._vest[name]:
+                    model.reset(specific_force0=vf[0])
             pvf, pvw = vest_v.run(dt_ns, vf, w_lag)
             psf, psw = vest_s.run(dt_ns, sf, sw)
+            still_f, still_w = vest_still.run(dt_ns, self._still_force(stamps.size),
+                                              np.zeros((stamps.size, 3)))
             head[name] = (vf, w_lag, sf, sw)
             perceived[name] = (pvf, pvw, psf, psw)
-            self.fidelity[name].update(dt_s, np.hstack([pvf, pvw]), np.hstack([psf, psw]))
+            self.fidelity[name].update(dt_s, np.hstack([pvf, pvw]), np.hstack([psf, psw]),
+                                       np.hstack([still_f, still_w]))
         return PerceptionOutput(head, perceived)
+
+    def _still_force(self, n):
+        """What the head of a platform standing still at neutral feels, (n, 3): 1 g."""
+        out = np.zeros((n, 3))
+        out[:, 2] = self.gravity_m_s2
+        return out
 
     def step(self, stamp_ns, specific_force, angular_velocity, pose):
         """One sample (the live node's path; same kernels as :meth:`run`).
