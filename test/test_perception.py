@@ -90,3 +90,32 @@ def test_a_noisy_first_sample_does_not_bias_the_measures():
     assert fid.still_mse[2] == pytest.approx(expected, rel=1e-9)
     # without the shared start the offset alone would be about as large as the noise's own
     assert abs(np.mean(error[:, 2])) < 0.02
+
+
+def test_the_standing_still_baseline_starts_where_the_vehicle_occupant_does():
+    # a bag that starts in a sustained curve: the occupant of a platform standing still
+    # starts adapted to it (one initial state) and feels the loss of the lateral force as the
+    # otolith's response to a step, which the measure's baseline is
+    from washout_ros.core.vestibular import VestibularModel
+    t = np.arange(1001) / 100.0
+    f = np.tile([0.0, 3.0, G], (t.size, 1))
+    w = np.zeros((t.size, 3))
+    occupant = Occupant('o', 'crew', (0.0, 0.0, 0.0))
+    perception = Perception([occupant], (0.0, 0.0, 0.0), G, 20.0)
+    out = perception.run(t, f, w, np.zeros((t.size, 6)))
+    still_f, still_w = out.still['o']
+    model = VestibularModel()
+    model.reset(specific_force0=[0.0, 3.0, G])
+    dt_ns = np.full(t.size, 10_000_000, dtype=np.int64)
+    expected, _ = model.run(dt_ns, np.tile([0.0, 0.0, G], (t.size, 1)), w)
+    np.testing.assert_allclose(still_f, expected, rtol=0, atol=1e-12)
+    assert still_f[0, 1] == pytest.approx(3.0)      # settled on the curve at the start
+    # the loss is felt, past zero at first (the otolith's lead, 13.2 s, over its 5.33 s lag)
+    assert still_f[-1, 1] < 0.0
+    np.testing.assert_array_equal(still_w, 0.0)
+    fid = perception.fidelity['o'].result()
+    dt = np.full(t.size, 0.01)
+    dt[0] = 0.0
+    vf = out.perceived['o'][0]
+    assert fid.still_mse[1] == pytest.approx(dt @ (vf[:, 1] - still_f[:, 1]) ** 2 / 10.0,
+                                             rel=1e-9)

@@ -73,7 +73,7 @@ from washout_ros.core import config as cfg
 from washout_ros.core.chain import config_from_parameters, simulate
 from washout_ros.core.config import OFFLINE_METHODS
 from washout_ros.core.errors import WashoutError
-from washout_ros.core.fidelity import still_perception, warnings_for
+from washout_ros.core.fidelity import warnings_for
 from washout_ros.core.platform import LEG_NAMES
 from washout_ros.core.safety import DEFAULT_MAX_GAP_S
 
@@ -406,11 +406,11 @@ def write_plots(result, out_dir):
     for row, name in enumerate(names):
         vf, vw, sf, sw = sim.perceived[name]
         fid = sim.fidelity[name]
-        fid_still = still_perception(result.config.washout.gravity_m_s2)[f_axis]
         ax = axes[row, 0]
         ax.plot(t, vf[:, f_axis], label='vehicle')
         ax.plot(t, sf[:, f_axis], '--', label='simulator')
-        ax.axhline(fid_still, color='grey', linestyle=':', label='standing still')
+        ax.plot(t, sim.still[name][0][:, f_axis], color='grey', linestyle=':',
+                label='standing still')
         ax.set_ylabel(f'{name}: perceived {f_label}, m/s^2')
         ax.set_title(f'MSE ratio to standing still {fid.ratio_specific_force:.2f}, corr '
                      f'{fid.correlation_specific_force:+.2f}, delay '

@@ -130,6 +130,8 @@ class SimulationResult:
         head before the vestibular model (m/s^2, rad/s)
     perceived : dict name -> the same four after the vestibular model
     fidelity : dict name -> Fidelity (MSE eq. 6 per unit time, correlation)
+    still : dict name -> (f, w), each (N, 3): what the occupant of a platform standing still
+        perceives (the baseline of every ratio; :class:`~washout_ros.core.perception.Perception`)
     """
 
     t: np.ndarray
@@ -144,6 +146,7 @@ class SimulationResult:
     head: dict
     perceived: dict
     fidelity: dict
+    still: dict = field(default_factory=dict)
 
     @property
     def mean_actuator_usage_m(self):
@@ -225,4 +228,4 @@ def simulate(config, t, specific_force, angular_velocity, washout_position=None,
         rates_m_s=limited.rates_m_s, cuts=limited.report,
         actuator_usage_m=actuator_usage(limited.lengths_m, config.platform.neutral_lengths_m),
         head=out.head, perceived=out.perceived,
-        fidelity={n: acc.result() for n, acc in perception.fidelity.items()})
+        fidelity={n: acc.result() for n, acc in perception.fidelity.items()}, still=out.still)

@@ -236,12 +236,15 @@ class PerceptionOutput:
     """Per-occupant head motion and perception over N samples, all (N, 3).
 
     ``head[name]`` is ``(vehicle_f, vehicle_w, simulator_f, simulator_w)`` at the head before
-    the vestibular model; ``perceived[name]`` the same four after it. Specific force m/s^2,
-    angular velocity rad/s, head (body) frame.
+    the vestibular model; ``perceived[name]`` the same four after it; ``still[name]``
+    ``(f, w)``, what the occupant of a platform standing still perceives (the baseline, from
+    the same initial state: module doc). Specific force m/s^2, angular velocity rad/s, head
+    (body) frame.
     """
 
     head: dict
     perceived: dict
+    still: dict = field(default_factory=dict)
 
 
 class Perception:
@@ -341,7 +344,8 @@ class Perception:
             empty = np.zeros((0, 3))
             four = (empty,) * 4
             return PerceptionOutput(dict.fromkeys(self.names, four),
-                                    dict.fromkeys(self.names, four))
+                                    dict.fromkeys(self.names, four),
+                                    dict.fromkeys(self.names, four[:2]))
         dt_ns = block_intervals(stamps, self._last_stamp_ns if self._primed else None)
         first = not self._primed
         if first:
@@ -358,7 +362,7 @@ class Perception:
                            self._primed, sim)
         self._primed = True
         self._last_stamp_ns = int(stamps[-1])
-        head, perceived = {}, {}
+        head, perceived, still = {}, {}, {}
         dt_s = dt_ns * 1e-9
         for h, name in enumerate(self.names):
             vf = transfer(f_lag, w_lag, dw, self.heads_vehicle[h])
@@ -374,9 +378,10 @@ class Perception:
                                               np.zeros((stamps.size, 3)))
             head[name] = (vf, w_lag, sf, sw)
             perceived[name] = (pvf, pvw, psf, psw)
+            still[name] = (still_f, still_w)
             self.fidelity[name].update(dt_s, np.hstack([pvf, pvw]), np.hstack([psf, psw]),
                                        np.hstack([still_f, still_w]))
-        return PerceptionOutput(head, perceived)
+        return PerceptionOutput(head, perceived, still)
 
     def _still_force(self, n):
         """What the head of a platform standing still at neutral feels, (n, 3): 1 g."""
