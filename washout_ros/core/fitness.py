@@ -882,7 +882,7 @@ class WashoutFitness:
         vest = VestibularModel()
         self._vest_system = vest.system
         self._vest_cache = vest._filter.cache
-        self._oto_ss = np.ascontiguousarray(_steady_map(vest.otolith))
+        self._otolith = vest.otolith
         g = c.platform
         self._joints = g._joints
         self._limits = g._limits
@@ -920,8 +920,10 @@ class WashoutFitness:
         vest = _block_stacks(self._vest_system, self._vest_cache, dv,
                              None if self._angular else range(3))
         veh_f = np.ascontiguousarray([ref.perceived[nm][0] for nm in self.names])
-        # the simulator's otoliths start where the vehicle's do (Perception.run)
-        oto0 = np.ascontiguousarray([self._oto_ss @ ref.head[nm][0][0] for nm in self.names])
+        # the simulator's otoliths start where the vehicle's do (Perception.run, through
+        # VestibularModel.reset's steady state)
+        oto0 = np.ascontiguousarray([self._otolith.steady_state(ref.head[nm][0][0])
+                                     for nm in self.names])
         veh_w = np.ascontiguousarray([ref.perceived[nm][1] for nm in self.names])
         mean_f = veh_f.mean(axis=1)
         var_f = ((veh_f - mean_f[:, None, :]) ** 2).sum(axis=(1, 2))

@@ -364,6 +364,9 @@ class Perception:
         self._last_stamp_ns = int(stamps[-1])
         head, perceived, still = {}, {}, {}
         dt_s = dt_ns * 1e-9
+        # what the head of a platform standing still at neutral feels: 1 g, no rotation
+        still_in = np.zeros((stamps.size, 6))
+        still_in[:, 2] = self.gravity_m_s2
         for h, name in enumerate(self.names):
             vf = transfer(f_lag, w_lag, dw, self.heads_vehicle[h])
             sf = np.ascontiguousarray(sim[:, h, :3])
@@ -374,20 +377,13 @@ class Perception:
                     model.reset(specific_force0=vf[0])
             pvf, pvw = vest_v.run(dt_ns, vf, w_lag)
             psf, psw = vest_s.run(dt_ns, sf, sw)
-            still_f, still_w = vest_still.run(dt_ns, self._still_force(stamps.size),
-                                              np.zeros((stamps.size, 3)))
+            still_f, still_w = vest_still.run(dt_ns, still_in[:, :3], still_in[:, 3:])
             head[name] = (vf, w_lag, sf, sw)
             perceived[name] = (pvf, pvw, psf, psw)
             still[name] = (still_f, still_w)
             self.fidelity[name].update(dt_s, np.hstack([pvf, pvw]), np.hstack([psf, psw]),
                                        np.hstack([still_f, still_w]))
         return PerceptionOutput(head, perceived, still)
-
-    def _still_force(self, n):
-        """What the head of a platform standing still at neutral feels, (n, 3): 1 g."""
-        out = np.zeros((n, 3))
-        out[:, 2] = self.gravity_m_s2
-        return out
 
     def step(self, stamp_ns, specific_force, angular_velocity, pose):
         """One sample (the live node's path; same kernels as :meth:`run`).
