@@ -306,3 +306,24 @@ def test_the_split_hands_the_motion_above_it_to_the_classical_filter():
     assert abs(at_4hz(out.pose[:, 2]) - want) < 0.5 * abs(at_4hz(alone.pose[:, 2]) - want)
     finite = MpcCueing(params, MpcParameters(), GEOMETRY).run(t, f * 50.0, w)
     assert np.all(np.isfinite(finite.pose))
+
+
+def test_a_noisy_first_sample_is_not_rendered_as_a_sustained_cue():
+    # the vehicle at rest but for its first sample (a rough road's first heave and roll rate
+    # noise). The split's low-pass starts from rest, so the MPC, the preview and the bound do
+    # not hold that sample as a motion below the split (0.06 Hz in heave) to render: their
+    # heave stays within the classical filter's own start-up excursion (settled on the first
+    # sample, it sees the sample's end as a step). Settled on the first sample instead, the
+    # split made them heave 10-21 cm and roll 2-4 mrad.
+    config = load_config()
+    t = np.arange(0.0, 12.0, 0.01)
+    f, w = _rest(t.size)
+    f[0, 2] += 1.0
+    w[0, 0] = 0.03
+    classical = make_cueing(config, method='classical').run(t, f, w)
+    heave = np.abs(classical.pose[:, 2]).max()
+    assert 0.01 < heave < 0.05
+    for method, preview in (('mpc', False), ('mpc', True), ('optimal', True)):
+        out = make_cueing(config, method=method).run(t, f, w, preview=preview)
+        assert np.abs(out.pose[:, 2]).max() < heave, (method, preview)
+        assert np.abs(out.pose[:, 3]).max() < 1e-3, (method, preview)

@@ -82,7 +82,15 @@ threshold: the classical part's rotation is the vehicle's, high-passed (held ove
 horizon, the road noise in it shook the bounds: rough slalom 0.66 -> 0.80 of the default's
 MSE, the whole platform's rotation beyond the vehicle's 5.6 -> 9.3 deg/s). ``rate_margin``
 keeps actuator speed in reserve for its rates, and the limiter after the method catches the
-rest (its share is reported).
+rest (its share is reported). The split starts from rest, not settled on the first sample:
+a first sample is no estimate of the motion below a split of 0.04-0.08 Hz (on a rough road it
+is mostly noise), and settled on it the low-pass held a rough road's first heave and roll
+sample for ten seconds as a cue to render (motorway_rough: the MPC heaved 5 cm, the bound
+10 cm, and their heave error rose above a platform standing still's; README, *Model
+predictive cueing*). From rest the MPC's low-pass rises to a motion the bag starts in with the
+split's own step response, and the measure's occupants start settled on the first sample
+(:mod:`~washout_ros.core.perception`, *One initial state*), so the MPC's modelled error starts
+at zero like theirs.
 
 Time
 ----
@@ -314,10 +322,9 @@ def _inputs(classical, angular_velocity, gravity):
 
 
 def _split_block(system, stamps, ref, motion):
-    """The split filter over a block from the steady state of its first reference:
-    (N, 18), the low-passed reference then the high-passed motion."""
+    """The split filter over a block from rest (module doc, *Frequency split*): (N, 18), the
+    low-passed reference then the high-passed motion."""
     split = StateSpaceFilter(system)
-    split.reset(system.steady_state(np.concatenate([ref[0], np.zeros(12)])))
     return split.run(block_intervals(stamps, None), np.concatenate([ref, motion], axis=1))
 
 
@@ -828,9 +835,6 @@ class MpcCueing:
         :func:`_inputs`): maybe a solve, the output row."""
         first = self._last_stamp_ns is None
         if self._split is not None:
-            if first:
-                self._split.reset(self._split.system.steady_state(
-                    np.concatenate([r_raw, np.zeros(12)])))
             split = self._split.step(round(dt_s * 1e9), np.concatenate([r_raw, motion]))
             r_now = split[0:6]
             # the classical part's pose, held over the horizon: the actuator lengths make
