@@ -20,6 +20,15 @@ worst ratios of training and held-out bags, and the wall times. Ends with one li
 
 Run: ``python bench/corpus_tuning.py [--evals 1000] [--tune NAME ...]`` (about two minutes on
 2 cores at 1,000 evaluations).
+
+``--method mpc`` co-tunes the model predictive cueing instead (``config/cotune_mpc.yaml`` on top:
+its washout position, the held prediction's decay, the surge and sway pull home and the
+terminal cost; every candidate one ``simulate()`` per bag, seconds each), still against the
+shipped classical default, and adds a column and ``heldout_worst_ratio_shipped=``: the MPC at
+its shipped parameters, which were tuned on other manoeuvres (``bench/tune_mpc.py``). With
+``--workers 2`` (a list: ``--workers 1 2`` is the default) it runs on two workers only
+(``same_result=`` then compares nothing and reads ``n/a``; ``wall_s_1_worker=`` reads ``nan``):
+``python bench/corpus_tuning.py --method mpc --workers 2`` (about half an hour on 2 cores).
 """
 
 import argparse
@@ -98,17 +107,25 @@ def rate(params, overrides, trajectory):
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--evals', type=int, default=1000)
+    parser.add_argument('--evals', type=int, default=None,
+                        help='evaluations (default: optimizer.max_evals of the parameter '
+                             'files, 1000 classical, 40 mpc)')
     parser.add_argument('--rate-hz', type=float, default=100.0)
     parser.add_argument('--tune', action='append', metavar='NAME',
                         help="tune these instead of config/cotune.yaml's optimizer.tune "
                              '(repeat it)')
+    parser.add_argument('--method', choices=('classical', 'mpc'), default='classical',
+                        help='the cueing method co-tuned (mpc: config/cotune_mpc.yaml on top)')
+    parser.add_argument('--workers', type=int, nargs='+', default=[1, 2],
+                        help='run the tuning on each of these numbers of Dask workers')
     args = parser.parse_args(argv)
-    params = cfg.load_parameters(cfg.default_config_path())
-    params.update(cfg.load_parameters(cfg.default_config_path('cotune.yaml')))
+    shipped = cfg.load_parameters(cfg.default_config_path())
+    params = {**shipped, **cfg.load_parameters(cfg.default_config_path('cotune.yaml'))}
+    if args.method == 'mpc':
+        params.update(cfg.load_parameters(cfg.default_config_path('cotune_mpc.yaml')))
+    evals = args.evals if args.evals is not None else params['optimizer.max_evals']
     # the evaluations are the budget (not the iterations)
-    settings = fitness_settings(params).replace(max_evals=args.evals,
-                                                max_iter=max(50, args.evals))
+    settings = fitness_settings(params).replace(max_evals=evals, max_iter=max(50, evals))
     if args.tune:
         settings = settings.replace(tune=tuple(args.tune))
     with tempfile.TemporaryDirectory() as folder:
@@ -117,26 +134,34 @@ def main(argv=None):
     print(f'corpus: {len(train)} training bags, {len(held)} held out, {args.rate_hz:g} Hz; '
           f'tuning {", ".join(settings.tune)}; {settings.max_evals} evaluations', flush=True)
     runs = {}
-    for workers in (1, 2):
+    for workers in args.workers:
         fit, st, wall, configured = tune(params, settings, train, workers)
         runs[workers] = (fit, st, wall)
         print(f'{workers} worker(s): {wall:.1f} s, fitness {st.fun:.5g} (configured: '
               f'{configured:.5g})', flush=True)
-    fit, st, _ = runs[1]
-    same = bool(np.array_equal(runs[1][1].x, runs[2][1].x) and runs[1][1].fun == runs[2][1].fun)
+    fit, st, _ = runs[args.workers[0]]
+    same = 'n/a' if len(runs) < 2 else all(
+        np.array_equal(st.x, r[1].x) and st.fun == r[1].fun for r in runs.values())
     tuned = fit.candidate(st.x)[0]
-    print('co-tuned: ' + ', '.join(f'{k} {np.round(v, 4).tolist()}' for k, v in tuned.items()))
-    worst = {'train': [0.0, 0.0], 'held_out': [0.0, 0.0]}
+    print(f'co-tuned ({args.method}): '
+          + ', '.join(f'{k} {np.round(v, 4).tolist()}' for k, v in tuned.items()))
+    tuned['method'] = args.method
+    # [default, co-tuned, the co-tuned method at its shipped parameters (mpc only)]
+    worst = {'train': [0.0, 0.0, 0.0], 'held_out': [0.0, 0.0, 0.0]}
     max_tilt = max_limited = 0.0
     for part, paths, trajs in (('train', names['train'], train),
                                ('held_out', names['held_out'], held)):
         for path, tr in zip(paths, trajs):
-            base, base_figures = rate(params, {}, tr)
-            ratio, figures = rate(params, tuned, tr)
-            worst[part] = [max(worst[part][0], base), max(worst[part][1], ratio)]
+            base, base_figures = rate(shipped, {}, tr)
+            ratio, figures = rate(shipped, tuned, tr)
+            plain = rate(shipped, {'method': args.method}, tr)[0] if args.method != 'classical' \
+                else float('nan')
+            worst[part] = [max(worst[part][0], base), max(worst[part][1], ratio),
+                           max(worst[part][2], plain)]
             max_tilt = max(max_tilt, np.degrees(figures['tilt_rate_rad_s']))
             max_limited = max(max_limited, figures['limited_share'])
-            print(f'  {part:8s} {os.path.basename(path):18s} default {base:.3f}  co-tuned '
+            also = '' if args.method == 'classical' else f'{args.method} shipped {plain:.3f}  '
+            print(f'  {part:8s} {os.path.basename(path):18s} default {base:.3f}  {also}co-tuned '
                   f'{ratio:.3f}  (angular velocity {base_figures["ratio_w"]:.3f} -> '
                   f'{figures["ratio_w"]:.3f})  tilt '
                   f'{np.degrees(figures["tilt_rate_rad_s"]):.2f} deg/s  limited '
@@ -149,8 +174,12 @@ def main(argv=None):
           f'train_worst_ratio_default={worst["train"][0]:.4f} '
           f'train_worst_ratio_cotuned={worst["train"][1]:.4f} '
           f'max_tilt_rate_deg_s={max_tilt:.2f} max_limited_share={max_limited:.4f} '
-          f'wall_s_1_worker={runs[1][2]:.1f} wall_s_2_workers={runs[2][2]:.1f} '
-          f'same_result={same}')
+          + (f'heldout_worst_ratio_shipped={worst["held_out"][2]:.4f} '
+             f'train_worst_ratio_shipped={worst["train"][2]:.4f} '
+             if args.method != 'classical' else '')
+          + f'wall_s_1_worker={runs[1][2] if 1 in runs else float("nan"):.1f} '
+          f'wall_s_2_workers={runs[2][2] if 2 in runs else float("nan"):.1f} '
+          f'method={args.method} same_result={same}')
     return 0
 
 

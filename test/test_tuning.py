@@ -177,3 +177,28 @@ def test_a_filter_the_bounds_cannot_build_is_refused(params, lane):
     with pytest.raises(ConfigError, match='lower tuning bounds make an invalid filter'):
         _fitness(params, lane, 'tilt.cutoff_rad_s',
                  **{'lower': {'tilt.cutoff_rad_s': [0.0, 0.0]}})
+
+
+def test_the_mpc_cotuning_file_tunes_the_mpc_through_the_chain(params, lane):
+    # config/cotune_mpc.yaml on the cabin: the method is the MPC, the tuned coordinates its
+    # washout position and MPC parameters, and a candidate scores as eq. 9 written out from
+    # simulate() with those MPC parameters put in by hand (the paper's weights and barrier:
+    # cotune.yaml not layered here, the file's barrier put back)
+    mpc_params = {**params, **cfg.load_parameters(cfg.default_config_path('cotune_mpc.yaml'))}
+    s = fitness_settings(mpc_params)
+    assert s.penalty_actuator == 0.0
+    s = s.replace(penalty_actuator=fitness_settings(params).penalty_actuator)
+    short = tuple(a[:700] for a in lane)       # 14 s at 50 Hz, the lane change inside
+    fit = TuningFitness(mpc_params, [short], settings=s)
+    assert fit.labels == ['washout_position[0]', 'washout_position[1]', 'washout_position[2]',
+                          'mpc.prediction_decay_s', 'mpc.weight.position[0]',
+                          'mpc.weight.position[1]', 'mpc.terminal_weight']
+    assert not fit.swarm                         # the MPC runs the chain
+    x = np.array([0.4, 0.1, -0.2, 1.2, 0.5, 2.0, 1.0])
+    config = config_from_parameters(mpc_params)
+    assert config.method == 'mpc'
+    tuned = dataclasses.replace(config, mpc=config.mpc.replace(
+        prediction_decay_s=1.2, terminal_weight=1.0,
+        weight_position=np.array([0.5, 2.0, *config.mpc.weight_position[2:]])))
+    assert_allclose(fit(x[None])[0], by_hand(config, short, x[:3], 'driver',
+                                             tuned_config=tuned), rtol=1e-9)
