@@ -53,7 +53,7 @@ from washout_ros.cluster import open_evaluator  # noqa: E402
 from washout_ros.core import config as cfg  # noqa: E402
 from washout_ros.core.chain import config_from_parameters, simulate  # noqa: E402
 from washout_ros.core.fitness import fitness_settings  # noqa: E402
-from washout_ros.core.optimize import minimize, settle  # noqa: E402
+from washout_ros.core.optimize import keep_if_not_better, minimize, settle  # noqa: E402
 from washout_ros.core.scenarios import CORPUS_KINDS, corpus_scenario  # noqa: E402
 from washout_ros.core.tuning import constraint_values, TuningFitness  # noqa: E402
 from washout_ros.make_bags import START_NS, write_imu_bag  # noqa: E402
@@ -94,6 +94,12 @@ def tune(params, settings, trajectories, workers):
                     settings.flat_tolerance, settings.sensitivity_step)
         wall = time.perf_counter() - t0
         configured = float(fit(fit.reference_point[None])[0])
+        # as the optimizer does: a result no better than the configured values is not taken
+        st, kept = keep_if_not_better(st, fit.reference_point, configured)
+        if kept:
+            print(f'{workers} worker(s): the search found nothing better than the configured '
+                  f'values (fitness {r.fun:.5g} against {configured:.5g}): they are kept',
+                  flush=True)
         return fit, st, wall, configured
 
 

@@ -5,7 +5,13 @@ import pytest
 
 from washout_ros.core import optimize
 from washout_ros.core.errors import ConfigError, InputError
-from washout_ros.core.optimize import adaptive_inertia, logistic_map, minimize, settle
+from washout_ros.core.optimize import (
+    adaptive_inertia,
+    keep_if_not_better,
+    logistic_map,
+    minimize,
+    settle,
+)
 
 METHODS = ['pso', 'acpso', 'acpso-paper']
 LOWER = np.array([-1.0, -2.0, 0.0])
@@ -394,6 +400,28 @@ def test_settle_holds_a_flat_coordinate_and_reports_a_wall():
     wall = settle(lambda X: np.where(X[:, 0] > 0.55, np.inf, 1.0), np.full(3, 0.5), lo, hi,
                   np.zeros(3), tolerance=1e-3)
     assert wall.held.tolist() == [False, True, True] and wall.sensitivity[0] == np.inf
+
+
+def test_a_result_no_better_than_the_configured_values_is_not_taken():
+    # F = |x - 0.9|^2 on [-1, 1]^2 with the configured values at 0.8 (F = 0.02): a search that
+    # ended at 0 (F = 1.62, on no bound) is replaced by the configured values; one that ended
+    # nearer is kept as it is
+    lo, hi, ref = -np.ones(2), np.ones(2), np.full(2, 0.8)
+
+    def f(X):
+        return ((X - 0.9) ** 2).sum(1)
+
+    f_ref = f(ref[None])[0]
+    worse = settle(f, np.array([0.0, 1.0]), lo, hi, ref, tolerance=1e-3)
+    assert worse.on_bound == ['', 'upper']
+    got, kept = keep_if_not_better(worse, ref, f_ref)
+    assert kept and got.x.tolist() == [0.8, 0.8] and got.fun == f_ref
+    assert got.on_bound == ['', ''] and got.fun_before == worse.fun_before
+    better = settle(f, np.array([0.9, 0.9]), lo, hi, ref, tolerance=1e-3)
+    same, kept = keep_if_not_better(better, ref, f_ref)
+    assert not kept and same is better
+    # a tie keeps the configured values (nothing to gain from a change)
+    assert keep_if_not_better(settle(f, ref.copy(), lo, hi, ref, 1e-3), ref, f_ref)[1]
 
 
 def test_best_at_reads_a_run_at_equal_evaluations():

@@ -47,7 +47,7 @@ Common to all methods
 * Randomness comes from one ``numpy.random.Generator``; a seed reproduces a run exactly.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import math
 import numbers
 
@@ -57,7 +57,7 @@ from washout_ros.core.errors import ConfigError, InputError
 
 __all__ = [
     'METHODS', 'OptimizeResult', 'minimize', 'adaptive_inertia', 'logistic_map',
-    'linear_inertia', 'default_swarm_size', 'Settled', 'settle',
+    'linear_inertia', 'default_swarm_size', 'Settled', 'settle', 'keep_if_not_better',
 ]
 
 METHODS = ('acpso', 'acpso-paper', 'pso')
@@ -676,6 +676,17 @@ def settle(fitness, x, lower, upper, reference, tolerance, step=0.05, bound_tole
     on_bound = ['' if held[i] else 'lower' if out[i] - lo[i] <= near[i] else
                 'upper' if hi[i] - out[i] <= near[i] else '' for i in range(d)]
     return Settled(out, float(fun), sensitivity, held, on_bound, float(f_x), nfev)
+
+
+def keep_if_not_better(settled, reference, f_reference):
+    """``settled`` if it is better than the configured values (``reference``, fitness
+    ``f_reference``), else the reference itself as a :class:`Settled` (nothing on a bound),
+    and whether it was kept: a short search over many coordinates can end worse than where it
+    started, and its result must not replace a better configuration."""
+    if settled.fun < f_reference:
+        return settled, False
+    return replace(settled, x=np.array(reference, dtype=float), fun=float(f_reference),
+                   on_bound=[''] * len(settled.on_bound)), True
 
 
 def default_swarm_size(dim):

@@ -44,7 +44,6 @@ options; one line on stderr); 3 written, but no ``target_node`` answered within
 """
 
 import argparse
-from dataclasses import replace
 import json
 import math
 import signal
@@ -65,7 +64,7 @@ from washout_ros.cluster import open_evaluator
 from washout_ros.core.chain import config_from_parameters, simulate
 from washout_ros.core.errors import ConfigError, WashoutError
 from washout_ros.core.fitness import fitness_settings
-from washout_ros.core.optimize import METHODS, minimize, settle
+from washout_ros.core.optimize import keep_if_not_better, METHODS, minimize, settle
 from washout_ros.core.tuning import TuningFitness
 from washout_ros.nodes.common import (
     answered,
@@ -424,11 +423,10 @@ def _search(node, params, config, settings, trajectories, evaluator):
     _INTERRUPTS.armed = False
     settled = settle_position(fitness, settings, result, lower, upper)
     notes = settled_lines(settled, lower, upper, settings.flat_tolerance, labels)
-    if not settled.fun < common:
-        # a short search over many coordinates can end worse than where it started: then the
-        # configured values (the common position) stay, and nothing changes in the graph
-        settled = replace(settled, x=fitness.reference_point.copy(), fun=common,
-                          on_bound=[''] * len(labels))
+    # the configured values (the common position) stay if the search found nothing better,
+    # and nothing changes in the graph
+    settled, kept = keep_if_not_better(settled, fitness.reference_point, common)
+    if kept:
         notes.append(f'the search found nothing better than the configured values (fitness '
                      f'{result.fun:.6g} against {common:.6g}): they are kept')
     tuned, position = fitness.candidate(settled.x)
