@@ -21,6 +21,11 @@
       penalty_actuator: 0.0
       # the specific force (the target measure); the angular velocity is reported
       angular_weight: 0.0
+      # 4.08 deg/s: the MPC keeps its tilt within 4 deg/s by its own constraint, at its
+      # control steps on its prediction; measured at every sample of the signal it reads up
+      # to 1 % above (4.03 on the rough slalom, README "Limits and tilt"), and at 4.0 exactly
+      # every candidate there was infeasible, the search led by the penalty's gradient
+      max_tilt_rate_rad_s: 0.0712
       tune: [washout_position, mpc.prediction_decay_s, 'mpc.weight.position[0]',
              'mpc.weight.position[1]', mpc.terminal_weight]
       lower:
