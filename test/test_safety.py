@@ -567,7 +567,10 @@ Q_FAR = 0.8 * np.array([0.25, -0.1, 0.08, 0.05, -0.08, 0.15])
 
 @pytest.mark.parametrize('fault', ['timeout', 'gap', 'invalid', 'jump_back'])
 def test_fault_fades_to_neutral_and_resumes_smoothly(ros, fault):
-    node = _ik(ros)
+    # the input timeout is wall-clock time: long enough that a loaded machine's stall between
+    # two published poses is not taken for the fault under test (at 0.4 s a CI run beside a
+    # benchmark faulted on 'timeout' while feeding the 'invalid' case)
+    node = _ik(ros, input_timeout_s=2.0 if fault == 'timeout' else 30.0)
     joints = ros.collect(JointState, 'platform/joint_states')
     diags = ros.collect(DiagnosticArray, 'diagnostics')
     pub = ros.helper.create_publisher(PoseStamped, 'platform/pose', DEEP)
