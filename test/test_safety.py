@@ -547,8 +547,12 @@ def test_inverse_kinematics_node_output_is_safe_for_any_pose_stream(ik_harness, 
 
 
 def _ik(ros, **extra):
+    # the input timeout is wall-clock time: long enough that a loaded machine's stall between
+    # two published poses is not taken for a fault (at 0.4 s a CI run beside a benchmark
+    # faulted on 'timeout' while a test was still feeding poses); a test of the timeout
+    # passes its own
     params = {'rate_hz': 100.0, 'markers_rate_hz': 0.0, 'diagnostics_period_s': 0.1,
-              'input_timeout_s': 0.4, 'fault_fade_s': 1.0, 'fault_rate_hz': 200.0,
+              'input_timeout_s': 30.0, 'fault_fade_s': 1.0, 'fault_rate_hz': 200.0,
               'max_gap_s': 0.25, 'max_invalid_samples': 10, **extra}
     return ros.add(InverseKinematicsNode(context=ros.context, parameter_overrides=[
         Parameter(k, value=v) for k, v in params.items()]))
@@ -567,10 +571,7 @@ Q_FAR = 0.8 * np.array([0.25, -0.1, 0.08, 0.05, -0.08, 0.15])
 
 @pytest.mark.parametrize('fault', ['timeout', 'gap', 'invalid', 'jump_back'])
 def test_fault_fades_to_neutral_and_resumes_smoothly(ros, fault):
-    # the input timeout is wall-clock time: long enough that a loaded machine's stall between
-    # two published poses is not taken for the fault under test (at 0.4 s a CI run beside a
-    # benchmark faulted on 'timeout' while feeding the 'invalid' case)
-    node = _ik(ros, input_timeout_s=2.0 if fault == 'timeout' else 30.0)
+    node = _ik(ros, **({'input_timeout_s': 2.0} if fault == 'timeout' else {}))
     joints = ros.collect(JointState, 'platform/joint_states')
     diags = ros.collect(DiagnosticArray, 'diagnostics')
     pub = ros.helper.create_publisher(PoseStamped, 'platform/pose', DEEP)
