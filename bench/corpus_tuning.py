@@ -151,6 +151,7 @@ def main(argv=None):
     tuned = fit.candidate(st.x)[0]
     print(f'co-tuned ({args.method}): '
           + ', '.join(f'{k} {np.round(v, 4).tolist()}' for k, v in tuned.items()))
+    as_shipped = all(k in shipped and np.array_equal(v, shipped[k]) for k, v in tuned.items())
     tuned['method'] = args.method
     # [default, co-tuned, the co-tuned method at its shipped parameters (mpc only)]
     worst = {'train': [0.0, 0.0, 0.0], 'held_out': [0.0, 0.0, 0.0]}
@@ -159,9 +160,14 @@ def main(argv=None):
                                ('held_out', names['held_out'], held)):
         for path, tr in zip(paths, trajs):
             base, base_figures = rate(shipped, {}, tr)
-            ratio, figures = rate(shipped, tuned, tr)
-            plain = rate(shipped, {'method': args.method}, tr)[0] if args.method != 'classical' \
-                else float('nan')
+            plain = float('nan')
+            if args.method == 'classical':
+                ratio, figures = rate(shipped, tuned, tr)
+            else:
+                plain, plain_figures = rate(shipped, {'method': args.method}, tr)
+                # the tuning kept the shipped values: that run is the one just made
+                ratio, figures = ((plain, plain_figures) if as_shipped
+                                  else rate(shipped, tuned, tr))
             worst[part] = [max(worst[part][0], base), max(worst[part][1], ratio),
                            max(worst[part][2], plain)]
             max_tilt = max(max_tilt, np.degrees(figures['tilt_rate_rad_s']))
