@@ -19,7 +19,12 @@ worst ratios of training and held-out bags, and the wall times. Ends with one li
 ``max_limited_share``, ``wall_s_1_worker``, ``wall_s_2_workers``, ``same_result``.
 
 Run: ``python bench/corpus_tuning.py [--evals 1000] [--tune NAME ...]`` (about two minutes on
-2 cores at 1,000 evaluations).
+2 cores at 1,000 evaluations). ``--params-file FILE`` adds a parameter file on top
+(``config/cotune_specific_force.yaml``: the fitness is the target's measure alone, 26
+coordinates, 4,000 evaluations). ``--per-bag`` then tunes on each held-out bag alone and rates
+it on itself (``heldout_per_bag_worst_ratio=``, the highest of those): no one tuning for the
+whole corpus is lower on that bag, so it tells a method's limit on a bag from the price of
+serving every kind of manoeuvre with one tuning.
 
 ``--method mpc`` co-tunes the model predictive cueing instead (``config/cotune_mpc.yaml`` on top:
 its washout position, the held prediction's decay, the surge and sway pull home and the
@@ -111,6 +116,29 @@ def rate(params, overrides, trajectory):
     return res.fidelity['driver'].ratio_specific_force, figures
 
 
+def per_bag(shipped, params, settings, names, held):
+    """Tune on each held-out bag alone (in-process, the same settings) and rate the result on
+    that bag: the best the method reaches there in-sample. A tuning for the whole corpus is
+    one point of every bag's search space, so on each bag it is no lower than this (up to the
+    search's own shortfall): the highest of these is a floor under the corpus's worst.
+    Returns that highest ratio."""
+    print('each held-out bag tuned on itself (in-sample):', flush=True)
+    highest = 0.0
+    for path, tr in zip(names['held_out'], held):
+        fit, st, _, _ = tune(params, settings, [tr], 1)
+        tuned = fit.candidate(st.x)[0]
+        tuned['method'] = params['method']
+        base = rate(shipped, {}, tr)[0]
+        ratio, figures = rate(shipped, tuned, tr)
+        highest = max(highest, ratio)
+        print(f'  {os.path.basename(path):18s} default {base:.3f}  tuned on itself {ratio:.3f}  '
+              f'tilt {np.degrees(figures["tilt_rate_rad_s"]):.2f} deg/s  limited '
+              f'{100 * figures["limited_share"]:.1f} %  '
+              + ', '.join(f'{k} {np.round(v, 3).tolist()}' for k, v in tuned.items()
+                          if k != 'method'), flush=True)
+    return highest
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--evals', type=int, default=None,
@@ -124,11 +152,20 @@ def main(argv=None):
                         help='the cueing method co-tuned (mpc: config/cotune_mpc.yaml on top)')
     parser.add_argument('--workers', type=int, nargs='+', default=[1, 2],
                         help='run the tuning on each of these numbers of Dask workers')
+    parser.add_argument('--params-file', action='append', default=[], metavar='FILE',
+                        help='a parameter file on top of cotune.yaml (and cotune_mpc.yaml), '
+                             'e.g. config/cotune_specific_force.yaml (repeat it)')
+    parser.add_argument('--per-bag', action='store_true',
+                        help='then tune on each held-out bag alone and rate it on itself: '
+                             'the best the method reaches on that bag (in-sample), which no '
+                             'one tuning for the whole corpus can beat there')
     args = parser.parse_args(argv)
     shipped = cfg.load_parameters(cfg.default_config_path())
     params = {**shipped, **cfg.load_parameters(cfg.default_config_path('cotune.yaml'))}
     if args.method == 'mpc':
         params.update(cfg.load_parameters(cfg.default_config_path('cotune_mpc.yaml')))
+    for path in args.params_file:
+        params.update(cfg.load_parameters(path))
     evals = args.evals if args.evals is not None else params['optimizer.max_evals']
     # the evaluations are the budget (not the iterations)
     settings = fitness_settings(params).replace(max_evals=evals, max_iter=max(50, evals))
@@ -181,6 +218,10 @@ def main(argv=None):
     print(f'worst ratio to standing still: training {worst["train"][0]:.3f} -> '
           f'{worst["train"][1]:.3f}, held out {worst["held_out"][0]:.3f} -> '
           f'{worst["held_out"][1]:.3f} (target: held out at least 25 % below the default)')
+    floor = ''
+    if args.per_bag:
+        highest = per_bag(shipped, params, settings, names, held)
+        floor = f'heldout_per_bag_worst_ratio={highest:.4f} '
     print(f'corpus_tuning heldout_worst_ratio_default={worst["held_out"][0]:.4f} '
           f'heldout_worst_ratio_cotuned={worst["held_out"][1]:.4f} '
           f'train_worst_ratio_default={worst["train"][0]:.4f} '
@@ -189,7 +230,7 @@ def main(argv=None):
           + (f'heldout_worst_ratio_shipped={worst["held_out"][2]:.4f} '
              f'train_worst_ratio_shipped={worst["train"][2]:.4f} '
              if args.method != 'classical' else '')
-          + f'wall_s_1_worker={runs[1][2] if 1 in runs else float("nan"):.1f} '
+          + floor + f'wall_s_1_worker={runs[1][2] if 1 in runs else float("nan"):.1f} '
           f'wall_s_2_workers={runs[2][2] if 2 in runs else float("nan"):.1f} '
           f'method={args.method} same_result={same}')
     return 0

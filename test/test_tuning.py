@@ -13,7 +13,7 @@ from numpy.testing import assert_allclose
 import pytest
 
 from washout_ros.core import config as cfg
-from washout_ros.core.chain import config_from_parameters
+from washout_ros.core.chain import config_from_parameters, simulate
 from washout_ros.core.errors import ConfigError
 from washout_ros.core.fitness import fitness_settings
 from washout_ros.core.optimize import settle
@@ -202,3 +202,26 @@ def test_the_mpc_cotuning_file_tunes_the_mpc_through_the_chain(params, lane):
         weight_position=np.array([0.5, 2.0, *config.mpc.weight_position[2:]])))
     assert_allclose(fit(x[None])[0], by_hand(config, short, x[:3], 'driver',
                                              tuned_config=tuned), rtol=1e-9)
+
+
+def test_the_specific_force_cotuning_file_scores_the_worst_felt_ratio_alone(params, lane):
+    # config/cotune_specific_force.yaml on cotune.yaml: the fitness of a candidate over two bags
+    # (worst case) is the larger of the driver's specific-force MSE ratios to standing still
+    # that simulate() reports for those parameters, and nothing else (no correlation, angular
+    # velocity, usage or barrier term)
+    files = {**params, **cfg.load_parameters(cfg.default_config_path('cotune.yaml')),
+             **cfg.load_parameters(cfg.default_config_path('cotune_specific_force.yaml'))}
+    s = make_scenario('launch_brake', 50.0)
+    bags = [lane, (s.t, s.specific_force, s.angular_velocity)]
+    fit = TuningFitness(files, bags, aggregate='worst', settings=fitness_settings(files))
+    assert len(fit.labels) == 26 and fit.swarm
+    x = fit.reference_point.copy()
+    x[:3] = [0.5, -0.1, -0.4]                                   # the washout position
+    x[fit.labels.index('translation.scale[1]')] = 0.4
+    x[fit.labels.index('tilt.scale[0]')] = 0.35
+    x[fit.labels.index('rotation.cutoff_rad_s[0]')] = 0.3
+    overrides, _ = fit.candidate(x)
+    config = config_from_parameters({**files, **overrides})
+    ratios = [simulate(config, *bag).fidelity['driver'].ratio_specific_force for bag in bags]
+    assert 0.3 < min(ratios) < max(ratios) < 1.0                 # feasible, both bags differ
+    assert_allclose(fit(x[None])[0], max(ratios), rtol=1e-9)
