@@ -119,9 +119,11 @@ def rate(params, overrides, trajectory):
 def per_bag(shipped, params, settings, names, held):
     """Tune on each held-out bag alone (in-process, the same settings) and rate the result on
     that bag: the best the method reaches there in-sample. A tuning for the whole corpus is
-    one point of every bag's search space, so on each bag it is no lower than this (up to the
-    search's own shortfall): the highest of these is a floor under the corpus's worst.
-    Returns that highest ratio."""
+    one point of every bag's search space, so on each bag its fitness is no lower than this
+    one's (up to the search's own shortfall): the highest of these is a floor under the
+    corpus's worst. That holds for the ratio printed when the fitness is that ratio alone
+    (``config/cotune_specific_force.yaml``); with other terms in the fitness it is a guide.
+    Returns the highest ratio."""
     print('each held-out bag tuned on itself (in-sample):', flush=True)
     highest = 0.0
     for path, tr in zip(names['held_out'], held):
