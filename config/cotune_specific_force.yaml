@@ -11,7 +11,10 @@
 # 0.573 of standing still against the default's 0.717 (20 % lower; cotune.yaml's fitness:
 # 0.677, 6 %), at 2.4 times the default's angular-velocity error on the launches (where the
 # vehicle hardly rotates), 3.8 times on the rough motorways, 1.1-1.3 times on the slaloms and
-# lane changes and the same on the curves.
+# lane changes and the same on the curves, and false cues where there were none (7.8 % of the
+# held-out launch; 31 % of the bundled launch_brake tuned on the bundled bags). It measures
+# what the specific force alone can buy: look at the cues before flying its result
+# (optimizer.max_false_cue_share bounds them, at one simulate() per candidate).
 /**:
   ros__parameters:
     optimizer:
