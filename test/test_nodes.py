@@ -765,10 +765,16 @@ def test_mpc_solves_past_their_budget_fall_back_and_show_on_diagnostics(ros):
     assert ros.spin_until(lambda: len(poses) == len(msgs))
     got = np.array([_pose_of(m) for m in poses])
     assert np.all(np.isfinite(got)) and np.abs(np.diff(got, axis=0)).max() < 1e-3
-    assert ros.spin_until(lambda: (_diag_values(diags, 'washout') or (0,))[0] ==
-                          DiagnosticStatus.WARN)
-    level, message, values = _diag_values(diags, 'washout')
-    assert 'MPC solves fell back' in message
+    # the counts of a report made after the last sample: one made while the samples were
+    # still coming in (a loaded machine takes longer than the 0.2 s period over them) counts
+    # only part of the fallbacks (seen: 20); a report warns of the fallbacks new since the
+    # one before
+    assert ros.spin_until(lambda: int((_diag_values(diags, 'washout') or (0, '', {
+        'samples': 0}))[2]['samples']) == len(msgs))
+    values = _diag_values(diags, 'washout')[2]
+    reports = [_diag_values([m], 'washout') for m in diags]
+    warned = [r for r in reports if r is not None and r[0] == DiagnosticStatus.WARN]
+    assert warned and all('MPC solves fell back' in r[1] for r in warned)
     # most of the 50 solves (one per 20 ms): a solve that OSQP finds converged at a
     # termination check returns before it looks at the clock (seen: 38 to 49)
     assert int(values['mpc_fallbacks_over_budget']) >= 25
