@@ -435,3 +435,22 @@ def test_best_at_reads_a_run_at_equal_evaluations():
 
     assert best_at(Run, 29) == np.inf
     assert best_at(Run, 30) == 5.0 and best_at(Run, 94) == 4.0 and best_at(Run, 130) == 1.0
+
+
+def test_coordinates_flat_alone_but_not_together_are_held_one_at_a_time():
+    # F = (x2 - 0.3)^2, infeasible (1e6) where x0 and x1 are both below 0.5 and x2 above 0.2:
+    # at the optimum (0.9, 0.9, 0.3) each of x0, x1 is flat alone (moving it to the reference
+    # 0 leaves the other above 0.5), but holding both at 0 breaks the constraint. One is held,
+    # the other kept, and the result keeps the optimum's value (the reference, (0, 0, 0), is
+    # feasible: F 0.09)
+    lo, hi, ref = np.zeros(3), np.ones(3), np.zeros(3)
+
+    def f(X):
+        broken = (X[:, 0] < 0.5) & (X[:, 1] < 0.5) & (X[:, 2] > 0.2)
+        return np.where(broken, 1e6, (X[:, 2] - 0.3) ** 2)
+
+    got = settle(f, np.array([0.9, 0.9, 0.3]), lo, hi, ref, tolerance=1e-3)
+    assert got.held.tolist() in ([True, False, False], [False, True, False])
+    assert got.fun == 0.0 and got.fun_before == 0.0
+    assert sorted(got.x[:2].tolist()) == [0.0, 0.9] and got.x[2] == 0.3
+    assert got.nfev == 3 * 3 + 2 + 1 + 2

@@ -636,7 +636,10 @@ def settle(fitness, x, lower, upper, reference, tolerance, step=0.05, bound_tole
     ``reference_i``. The sensitivity is the largest ``|F(probe) - F(x)|`` over them, divided by
     ``|F(reference)|`` (1 if that is 0). A coordinate whose sensitivity is below ``tolerance``
     is held at ``reference_i``, and ``F`` is evaluated at the result (``3 D + 2`` evaluations in
-    one batch, plus one). Every coordinate of the result within ``bound_tolerance`` of the box
+    one batch, plus one). If holding them together moves ``F`` by more than the tolerance (two
+    coordinates that each leave a constraint slack can break it together), they are held one at
+    a time instead, least sensitive first, each only if ``F`` stays within the tolerance (one
+    evaluation each). Every coordinate of the result within ``bound_tolerance`` of the box
     width from a wall is reported on that bound: the fitness would have gone further, so the
     result is where the box, not the fitness, stopped it.
 
@@ -671,6 +674,22 @@ def settle(fitness, x, lower, upper, reference, tolerance, step=0.05, bound_tole
     if held.any():
         fun = float(np.asarray(fitness(out[None, :]), dtype=float).reshape(-1)[0])
         nfev += 1
+        if not fun - f_x <= tolerance * scale:
+            # flat one at a time, not together (two coordinates that each leave a constraint
+            # slack can break it together): hold them one by one, least sensitive first,
+            # each only if the fitness stays within the tolerance of the optimum's
+            out, fun = x.copy(), f_x
+            for i in np.argsort(sensitivity, kind='stable'):
+                if not held[i]:
+                    continue
+                row = out.copy()
+                row[i] = ref[i]
+                f_row = float(np.asarray(fitness(row[None, :]), dtype=float).reshape(-1)[0])
+                nfev += 1
+                if f_row - f_x <= tolerance * scale:
+                    out, fun = row, f_row
+                else:
+                    held[i] = False
     near = bound_tolerance * width
     # a held coordinate is where the reference is, not where the fitness took it
     on_bound = ['' if held[i] else 'lower' if out[i] - lo[i] <= near[i] else
