@@ -12,11 +12,12 @@ settled as the optimizer settles. Run once in this process and once on an embedd
 
 Printed: per bag, the driver's perceived specific-force MSE ratio to standing still for the
 shipped default and the co-tuned result, the same for angular velocity, with the co-tuned
-tilt rate and limited share; then the
+tilt rate and limited share and the false-cue share of both; then the
 worst ratios of training and held-out bags, and the wall times. Ends with one line of
 ``name=value`` pairs including ``heldout_worst_ratio_default``, ``heldout_worst_ratio_cotuned``,
 ``train_worst_ratio_default``, ``train_worst_ratio_cotuned``, ``max_tilt_rate_deg_s``,
-``max_limited_share``, ``wall_s_1_worker``, ``wall_s_2_workers``, ``same_result``.
+``max_limited_share``, ``max_false_cue_share`` (the co-tuned result's), ``wall_s_1_worker``,
+``wall_s_2_workers``, ``same_result``.
 
 Run: ``python bench/corpus_tuning.py [--evals 1000] [--tune NAME ...]`` (about two minutes on
 2 cores at 1,000 evaluations). ``--params-file FILE`` adds a parameter file on top
@@ -194,7 +195,7 @@ def main(argv=None):
     tuned['method'] = args.method
     # [default, co-tuned, the co-tuned method at its shipped parameters (mpc only)]
     worst = {'train': [0.0, 0.0, 0.0], 'held_out': [0.0, 0.0, 0.0]}
-    max_tilt = max_limited = 0.0
+    max_tilt = max_limited = max_false = 0.0
     for part, paths, trajs in (('train', names['train'], train),
                                ('held_out', names['held_out'], held)):
         for path, tr in zip(paths, trajs):
@@ -211,12 +212,15 @@ def main(argv=None):
                            max(worst[part][2], plain)]
             max_tilt = max(max_tilt, np.degrees(figures['tilt_rate_rad_s']))
             max_limited = max(max_limited, figures['limited_share'])
+            max_false = max(max_false, figures['false_cue_share'])
             also = '' if args.method == 'classical' else f'{args.method} shipped {plain:.3f}  '
             print(f'  {part:8s} {os.path.basename(path):18s} default {base:.3f}  {also}co-tuned '
                   f'{ratio:.3f}  (angular velocity {base_figures["ratio_w"]:.3f} -> '
                   f'{figures["ratio_w"]:.3f})  tilt '
                   f'{np.degrees(figures["tilt_rate_rad_s"]):.2f} deg/s  limited '
-                  f'{100 * figures["limited_share"]:.1f} %')
+                  f'{100 * figures["limited_share"]:.1f} %  false cues '
+                  f'{100 * base_figures["false_cue_share"]:.1f} -> '
+                  f'{100 * figures["false_cue_share"]:.1f} %')
     print(f'worst ratio to standing still: training {worst["train"][0]:.3f} -> '
           f'{worst["train"][1]:.3f}, held out {worst["held_out"][0]:.3f} -> '
           f'{worst["held_out"][1]:.3f} (target: held out at least 25 % below the default)')
@@ -229,6 +233,7 @@ def main(argv=None):
           f'train_worst_ratio_default={worst["train"][0]:.4f} '
           f'train_worst_ratio_cotuned={worst["train"][1]:.4f} '
           f'max_tilt_rate_deg_s={max_tilt:.2f} max_limited_share={max_limited:.4f} '
+          f'max_false_cue_share={max_false:.4f} '
           + (f'heldout_worst_ratio_shipped={worst["held_out"][2]:.4f} '
              f'train_worst_ratio_shipped={worst["train"][2]:.4f} '
              if args.method != 'classical' else '')

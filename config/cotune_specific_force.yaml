@@ -23,6 +23,11 @@
       # no actuator barrier (eqs. 7-8): it charges stroke, not what is felt; leaving the
       # limits stays infeasible and optimizer.max_limited_share still holds
       penalty_actuator: 0.0
+      # false cues at most on 22 % of any bag's time: about the shipped default's worst over
+      # the corpus (21 %, a rough slalom; none on the launches, lane changes and curves).
+      # Without it the tuning bought its ratio with false cues where there were none (31 % of
+      # the bundled launch_brake); the compiled kernel counts them, so it costs nothing
+      max_false_cue_share: 0.22
       # the classical filter's parameters that decide what is felt, per axis (26 coordinates
       # with the washout position); the damping ratios and soft limits stay as configured
       tune: [washout_position, translation.scale, translation.cutoff_rad_s,

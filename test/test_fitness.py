@@ -89,6 +89,8 @@ def test_angular_term_runs_the_canals_and_matches_simulate(spaag, fig6):
     for name in ('driver', 'commander', 'gunner'):
         assert_allclose(raw[name]['mse_w'][0], res.fidelity[name].mse_angular_velocity,
                         rtol=1e-10)
+        assert abs(raw[name]['false_f'][0]
+                   - res.fidelity[name].false_cue_share_specific_force) <= 1.0 / res.t.size
         assert_allclose(raw[name]['mse_f'][0], res.fidelity[name].mse_specific_force,
                         rtol=1e-10)
     assert_allclose(angular(x[None])[0], angular.reference(x), rtol=1e-10)
@@ -415,6 +417,9 @@ def test_terms_follow_simulate_where_the_limits_cut(kind):
     assert_allclose(raw['margins'][0], ref['margins'], rtol=1e-9, atol=1e-12)
     for key in ('mse_f', 'mse_w', 'corr_f'):
         assert_allclose(raw['driver'][key][0], ref['driver'][key], rtol=1e-9, err_msg=key)
+    # the false-cue share: a count of samples, equal but where a sample sits within rounding
+    # of a threshold (one sample's weight)
+    assert abs(raw['driver']['false_f'][0] - ref['driver']['false_f']) <= 1.0 / res.t.size
     f, terms = fit.terms(x[None])
     assert_allclose(f[0], fit.reference(x), rtol=1e-9)
     if kind == 'rate':      # commanded lengths inside: a finite fitness to compare in full

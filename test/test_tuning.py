@@ -80,6 +80,31 @@ def test_constraints_make_a_candidate_infeasible(params, lane):
     assert figures[1][0]['limited_share'] == 0.0
 
 
+def test_the_false_cue_constraint_runs_on_the_swarm_kernel_as_the_chain_counts_it(params):
+    # the rough slalom's false cues depend on the tilt and sway gains; with the constraint on,
+    # the filter's parameters still go to the compiled kernel, whose false-cue share of each
+    # row is the chain's (constraint_values of simulate()), and a row above the limit scores
+    # the graded penalty
+    s = make_scenario('slalom_rough', 50.0)
+    slalom = (s.t, s.specific_force, s.angular_velocity)
+    fit = _fitness(params, slalom, 'tilt.scale', 'translation.scale[1]',
+                   max_false_cue_share=0.2)
+    assert fit.swarm
+    X = np.array([fit.reference_point, [0.6, 0.7, 0.9], [0.1, 0.05, 0.2]])
+    f, figures = fit.evaluate(X)
+    ours = [fig[0]['false_cue_share'] for fig in figures]
+    chain = [fit.figures(x)[0]['false_cue_share'] for x in X]
+    assert_allclose(ours, chain, rtol=0, atol=1.0 / s.t.size)
+    assert len(set(np.round(ours, 3))) == 3                  # the rows differ
+    for value, share in zip(f, ours):
+        if share > 0.2:
+            assert value == pytest.approx(fit.settings.penalty_infeasible * share / 0.2,
+                                          rel=1e-12)
+        else:
+            assert value < 10.0
+    assert max(ours) > 0.2 > min(ours)                       # both cases are there
+
+
 def test_a_parameter_the_motion_does_not_excite_is_held_at_its_configured_value(params, lane):
     # the lane change has no surge to speak of: the pitch tilt's gain (tilt.scale[0], fed by
     # the surge force) changes the fitness by almost nothing, the roll tilt's by a lot

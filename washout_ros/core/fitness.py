@@ -100,6 +100,7 @@ import numpy as np
 from washout_ros.core import config as cfg
 from washout_ros.core.chain import simulate
 from washout_ros.core.errors import ConfigError, InputError
+from washout_ros.core.fidelity import PERCEPTION_THRESHOLDS
 from washout_ros.core.lti import bank_step, DiscretizationCache
 from washout_ros.core.perception import (
     head_body_rates,
@@ -136,9 +137,9 @@ MODES = ('single', 'multi')
 AGGREGATES = ('sum', 'worst')
 
 # Metrics the kernel returns per particle: usage, 12 margins, tilt rate, limited share; then per
-# head mse_f, mse_w, corr_f.
+# head mse_f, mse_w, corr_f, false_f.
 _N_FIXED = 15
-_N_HEAD = 3
+_N_HEAD = 4
 
 
 @dataclass(frozen=True)
@@ -362,9 +363,9 @@ def _block_ss(b, u, x, copies):
 # error_model='numpy': no zero-division checks in the hot loop (every interval is > 0 here).
 @numba.njit(cache=True, error_model='numpy')
 def _particles(wb, f, w, index, dt_s, t_s, joints, limits, neutral, hb, heads, h_ss, vb,
-               oto0, veh_f, veh_w, veh_stats, weights_dt, angular, out):
+               oto0, veh_f, veh_w, veh_stats, still_f, thresholds, weights_dt, angular, out):
     """Metrics of P copies of the chain on one trajectory, in lockstep; ``out``
-    (P, 15 + 3 H) receives them.
+    (P, 15 + 4 H) receives them.
 
     One pass over the samples, nothing stored per sample. ``wb`` = ``(banks, copies,
     inertial, state)``: the washout of every copy, its own washout position and parameters
@@ -379,9 +380,11 @@ def _particles(wb, f, w, index, dt_s, t_s, joints, limits, neutral, hb, heads, h
     ``out``: usage (mean sum |l - l_neutral| of the limited lengths), 12 worst normalised length
     margins of the commanded poses (min side legs 1-6, max side legs 1-6), the largest rate of
     the tilt coordination (``tuning.tilt_rate``: its change between samples over ``t_s``'s
-    intervals), the share of samples the limits cut, then per head mse_f, mse_w, corr_f.
-    Without ``angular``, ``hb`` and ``vb`` hold only the specific-force blocks and mse_w is
-    NaN.
+    intervals), the share of samples the limits cut, then per head mse_f, mse_w, corr_f and
+    false_f, the share of time with a false cue of specific force on any axis
+    (``fidelity.FidelityAccumulator``'s test: against what a platform standing still gives
+    at each sample, ``still_f`` (H, N, 3), with the perception ``thresholds`` (3,)). Without
+    ``angular``, ``hb`` and ``vb`` hold only the specific-force blocks and mse_w is NaN.
     """
     banks, copies, inertial, wstate = wb
     gravity = copies[2][0, 0]
@@ -439,6 +442,8 @@ def _particles(wb, f, w, index, dt_s, t_s, joints, limits, neutral, hb, heads, h
     cov = np.zeros((n_heads, n_p))
     sum_b = np.zeros((n_heads, 3, n_p))
     sum_bb = np.zeros((n_heads, n_p))
+    false_f = np.zeros((n_heads, n_p))
+    hit = np.empty(n_p)
     for k in range(n):
         dtk = dt_s[k]
         washout_step(banks, index[k], dtk, f, w, k, copies, inertial, wstate, wscratch, k > 0,
@@ -512,9 +517,16 @@ def _particles(wb, f, w, index, dt_s, t_s, joints, limits, neutral, hb, heads, h
                         x_v[i] = oto0[h, i]
                     _bank_state(vb, x_v, xs_v[h], q)
             bank_step(vb[:7], vb[8][k], u_v, xs_v[h], ups_v[h], k > 0, y_v)
+            for q in range(n_p):
+                hit[q] = 0.0
             for i in range(3):
                 va = veh_f[h, k, i]
                 ma = veh_stats[h, i]
+                # a false cue: felt beyond the threshold, against the vehicle's or beyond it
+                # by more than the threshold (fidelity.FidelityAccumulator.update)
+                dev_a = va - still_f[h, k, i]
+                thr = thresholds[i]
+                beyond = abs(dev_a) + thr
                 for q in range(n_p):
                     e = va - y_v[i, q]
                     sq_f[h, q] += wk * e * e
@@ -522,11 +534,17 @@ def _particles(wb, f, w, index, dt_s, t_s, joints, limits, neutral, hb, heads, h
                     cov[h, q] += (va - ma) * db
                     sum_b[h, i, q] += db
                     sum_bb[h, q] += db * db
+                    dev_b = y_v[i, q] - still_f[h, k, i]
+                    mag_b = abs(dev_b)
+                    if mag_b > thr and (dev_a * dev_b < 0.0 or mag_b > beyond):
+                        hit[q] = 1.0
                 if angular:
                     vw = veh_w[h, k, i]
                     for q in range(n_p):
                         e = vw - y_v[3 + i, q]
                         sq_w[h, q] += wk * e * e
+            for q in range(n_p):
+                false_f[h, q] += wk * hit[q]
     for q in range(n_p):
         out[q, 0] = usage[q] / n
         for j in range(6):
@@ -543,6 +561,7 @@ def _particles(wb, f, w, index, dt_s, t_s, joints, limits, neutral, hb, heads, h
             out[q, o_h] = sq_f[h, q]
             out[q, o_h + 1] = sq_w[h, q] if angular else np.nan
             out[q, o_h + 2] = cov[h, q] / den if den > 1e-300 else 0.0
+            out[q, o_h + 3] = false_f[h, q]
 
 
 @numba.njit(cache=True, inline='always')
@@ -553,8 +572,8 @@ def _chunk_bank(b, c):
 
 @numba.njit(cache=True, parallel=True)
 def _swarm(deriv, att, trans, copies, inertial, wstate, f, w, index, dt_s, t_s, joints, limits,
-           neutral, hb, heads, h_ss, vb, oto0, veh_f, veh_w, veh_stats, weights_dt, angular,
-           out):
+           neutral, hb, heads, h_ss, vb, oto0, veh_f, veh_w, veh_stats, still_f, thresholds,
+           weights_dt, angular, out):
     # One lockstep chunk of particles per thread: every per-particle array has the chunk as
     # its leading axis (WashoutFitness.raw_metrics). Each thread copies its chunk: views of
     # the shared arrays would make the threads contend for their reference counts.
@@ -566,7 +585,8 @@ def _swarm(deriv, att, trans, copies, inertial, wstate, f, w, index, dt_s, t_s, 
                wstate[3][c].copy(), wstate[4][c].copy(), wstate[5][c].copy(),
                wstate[6][c].copy(), wstate[7][c].copy()))
         _particles(wb, f, w, index, dt_s, t_s, joints, limits, neutral, hb, heads, h_ss, vb,
-                   oto0, veh_f, veh_w, veh_stats, weights_dt, angular, out[c])
+                   oto0, veh_f, veh_w, veh_stats, still_f, thresholds, weights_dt, angular,
+                   out[c])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -680,7 +700,8 @@ def reference_metrics(result, names, geometry):
     """Raw metrics from a :class:`~washout_ros.core.chain.SimulationResult` (the slow path).
 
     Returns a dict: ``usage`` (m), ``margins`` (12,) normalised worst length margins of the
-    commanded poses, and per name ``mse_f``, ``mse_w``, ``corr_f`` (the fitness's raw figures).
+    commanded poses, and per name ``mse_f``, ``mse_w``, ``corr_f`` (the fitness's raw figures)
+    and ``false_f`` (the share of time with a false cue of specific force).
     """
     lengths = leg_lengths(geometry, result.commanded_pose)
     half = 0.5 * geometry.stroke_m
@@ -691,6 +712,7 @@ def reference_metrics(result, names, geometry):
         fid = result.fidelity[name]
         out[name] = {'mse_f': fid.mse_specific_force, 'mse_w': fid.mse_angular_velocity,
                      'corr_f': fid.correlation_specific_force,
+                     'false_f': fid.false_cue_share_specific_force,
                      'still_f': fid.still_mse_specific_force,
                      'still_w': fid.still_mse_angular_velocity}
     return out
@@ -702,8 +724,8 @@ def _stacked(metrics, names):
     raw = {'usage': np.array([m['usage'] for m in metrics]),
            'margins': np.array([m['margins'] for m in metrics])}
     for nm in names:
-        raw[nm] = {k: np.array([m[nm][k] for m in metrics]) for k in ('mse_f', 'mse_w',
-                                                                     'corr_f')}
+        raw[nm] = {k: np.array([m[nm][k] for m in metrics])
+                   for k in ('mse_f', 'mse_w', 'corr_f', 'false_f')}
     return raw
 
 
@@ -928,13 +950,16 @@ class WashoutFitness:
         mean_f = veh_f.mean(axis=1)
         var_f = ((veh_f - mean_f[:, None, :]) ** 2).sum(axis=(1, 2))
         veh_stats = np.ascontiguousarray(np.column_stack([mean_f, var_f]))
+        still_f = np.ascontiguousarray([ref.still[nm][0] for nm in self.names])
         weights_dt = dt_s.copy()
         weights_dt[0] = 0.0
         weights_dt /= weights_dt.sum()
         arrays = (f, w, index.astype(np.int64).reshape(-1), np.ascontiguousarray(dt_s),
                   np.ascontiguousarray((stamps - stamps[0]) * 1e-9), self._joints, self._limits,
                   self._neutral, hb, self._heads, self._head_ss, vest, oto0, veh_f,
-                  veh_w, veh_stats, weights_dt, self._angular)
+                  veh_w, veh_stats, still_f,
+                  np.ascontiguousarray(PERCEPTION_THRESHOLDS[:3], dtype=float), weights_dt,
+                  self._angular)
         common = reference_metrics(ref, self.names, self.config.platform)
         return _Trajectory(stamps, f, w, ref, arrays, common, keys, banks)
 
@@ -1004,7 +1029,8 @@ class WashoutFitness:
                'limited_share': out[:, 14]}
         for h, nm in enumerate(self.names):
             o = _N_FIXED + _N_HEAD * h
-            raw[nm] = {'mse_f': out[:, o], 'mse_w': out[:, o + 1], 'corr_f': out[:, o + 2]}
+            raw[nm] = {'mse_f': out[:, o], 'mse_w': out[:, o + 1], 'corr_f': out[:, o + 2],
+                       'false_f': out[:, o + 3]}
         return raw
 
     def _chain_metrics(self, X, tr):

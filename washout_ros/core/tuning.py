@@ -40,12 +40,13 @@ Speed: the classical filter's per-axis parameters (any of
 :data:`~washout_ros.core.washout.TABLE_FIELDS`, with or without the washout position) go to
 the compiled swarm kernel of :class:`~washout_ros.core.fitness.WashoutFitness`, each row with its
 own filter (:attr:`TuningFitness.swarm`; about 3,000 evaluations/s on fig6, 20 s at 100 Hz, on
-this 2-core machine, 30 times one ``simulate()`` per candidate: ``bench/fitness_throughput.py``).
-Everything else (the MPC's parameters, the shared scalars, the false-cue constraint, which needs
-the chain's perception) runs one :func:`~washout_ros.core.chain.simulate` per candidate and
-trajectory (about 10 ms for 20 s at 100 Hz here). An evaluator spreads either over a Dask
-cluster (:mod:`washout_ros.cluster`; ``optimizer --workers N`` or ``--scheduler ADDRESS``): a
-task per bag for a batch on the kernel, a task per candidate and bag on the chain.
+this 2-core machine, 30 times one ``simulate()`` per candidate: ``bench/fitness_throughput.py``),
+which also reports every constrained figure (the false-cue share too). Everything else (the
+MPC's parameters, the shared scalars) runs one :func:`~washout_ros.core.chain.simulate` per
+candidate and trajectory (about 10 ms for 20 s at 100 Hz here). An evaluator spreads either
+over a Dask cluster (:mod:`washout_ros.cluster`; ``optimizer --workers N`` or ``--scheduler
+ADDRESS``): a task per bag for a batch on the kernel, a task per candidate and bag on the
+chain.
 """
 
 from dataclasses import dataclass
@@ -319,8 +320,8 @@ class TuningFitness:
         self.position_only = sum(v.name == 'washout_position' for v in self.variables) == \
             len(self.variables) == 3
         # the classical washout's per-axis parameters: the same kernel, each row with its own
-        # (washout.parameter_table); the false-cue constraint needs the chain's perception
-        self.swarm = (config.method == 'classical' and self.settings.max_false_cue_share >= 1.0
+        # (washout.parameter_table), which also reports the constrained figures
+        self.swarm = (config.method == 'classical'
                       and all(v.name == 'washout_position'
                               or cfg.WASHOUT_PARAMETER_NAMES.get(v.name) in TABLE_FIELDS
                               for v in self.variables))
@@ -395,8 +396,9 @@ class TuningFitness:
         r = self._positions(X)
         raws = self.evaluator.swarm(fit, r, table)
         figures = [[{'tilt_rate_rad_s': float(raw['tilt_rate'][i]),
-                     'limited_share': float(raw['limited_share'][i])} for raw in raws]
-                   for i in range(X.shape[0])]
+                     'limited_share': float(raw['limited_share'][i]),
+                     'false_cue_share': float(max(raw[n]['false_f'][i] for n in fit.names))}
+                    for raw in raws] for i in range(X.shape[0])]
         return self._combine(raws, figures), figures
 
     def _combine(self, raws, figures):
