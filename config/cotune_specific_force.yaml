@@ -8,13 +8,11 @@
 # angular-velocity term, which charges the tilt coordination's rotation (below the tilt-rate
 # threshold, so meant not to be felt) like a perceived error, and its correlation term.
 # Measured over the corpus (bench/corpus_tuning.py --params-file this file): held-out worst
-# 0.573 of standing still against the default's 0.717 (20 % lower; cotune.yaml's fitness:
-# 0.677, 6 %), at 2.4 times the default's angular-velocity error on the launches (where the
-# vehicle hardly rotates), 3.8 times on the rough motorways, 1.1-1.3 times on the slaloms and
-# lane changes and the same on the curves, and false cues where there were none (7.8 % of the
-# held-out launch; 31 % of the bundled launch_brake tuned on the bundled bags). It measures
-# what the specific force alone can buy: look at the cues before flying its result
-# (optimizer.max_false_cue_share bounds them, at one simulate() per candidate).
+# 0.577 of standing still against the default's 0.717 (20 % lower; cotune.yaml's fitness:
+# 0.677, 6 %), false cues at most 17 % of any bag (launch 0 -> 9 %, rough slalom and
+# motorway 14-15 -> 7-8 %), at 2.4 times the default's angular-velocity error on the launches
+# (where the vehicle hardly rotates), 4.3 times on the rough motorways, 1.1-1.3 times on the
+# slaloms and lane changes and the same on the curves (README, "Over a corpus").
 /**:
   ros__parameters:
     optimizer:
