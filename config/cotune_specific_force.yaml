@@ -9,8 +9,8 @@
 # threshold, so meant not to be felt) like a perceived error, and its correlation term.
 # Measured over the corpus (bench/corpus_tuning.py --params-file this file): held-out worst
 # 0.577 of standing still against the default's 0.717 (20 % lower; cotune.yaml's fitness:
-# 0.677, 6 %), false cues at most 17 % of any bag (launch 0 -> 9 %, rough slalom and
-# motorway 14-15 -> 7-8 %), at 2.4 times the default's angular-velocity error on the launches
+# 0.677, 6 %), false cues at most 17.5 % of any bag (the launches 0-0.5 -> 9-17.5 %; fewer
+# than the default's on the rough slaloms and motorways), at 2.4 times the default's angular-velocity error on the launches
 # (where the vehicle hardly rotates), 4.3 times on the rough motorways, 1.1-1.3 times on the
 # slaloms and lane changes and the same on the curves (README, "Over a corpus").
 /**:
