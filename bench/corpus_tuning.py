@@ -117,21 +117,22 @@ def rate(params, overrides, trajectory):
     return res.fidelity['driver'].ratio_specific_force, figures
 
 
-def per_bag(shipped, params, settings, names, held):
+def per_bag(shipped, params, settings, names, held, defaults):
     """Tune on each held-out bag alone (in-process, the same settings) and rate the result on
     that bag: the best the method reaches there in-sample. A tuning for the whole corpus is
     one point of every bag's search space, so on each bag its fitness is no lower than this
     one's (up to the search's own shortfall): the highest of these is a floor under the
     corpus's worst. That holds for the ratio printed when the fitness is that ratio alone
     (``config/cotune_specific_force.yaml``); with other terms in the fitness it is a guide.
-    Returns the highest ratio."""
+    ``defaults``: the shipped default's ratio per bag path (rated already). Returns the highest
+    ratio."""
     print('each held-out bag tuned on itself (in-sample):', flush=True)
     highest = 0.0
     for path, tr in zip(names['held_out'], held):
         fit, st, _, _ = tune(params, settings, [tr], 1)
         tuned = fit.candidate(st.x)[0]
         tuned['method'] = params['method']
-        base = rate(shipped, {}, tr)[0]
+        base = defaults[path]
         ratio, figures = rate(shipped, tuned, tr)
         highest = max(highest, ratio)
         print(f'  {os.path.basename(path):18s} default {base:.3f}  tuned on itself {ratio:.3f}  '
@@ -196,10 +197,12 @@ def main(argv=None):
     # [default, co-tuned, the co-tuned method at its shipped parameters (mpc only)]
     worst = {'train': [0.0, 0.0, 0.0], 'held_out': [0.0, 0.0, 0.0]}
     max_tilt = max_limited = max_false = 0.0
+    defaults = {}
     for part, paths, trajs in (('train', names['train'], train),
                                ('held_out', names['held_out'], held)):
         for path, tr in zip(paths, trajs):
             base, base_figures = rate(shipped, {}, tr)
+            defaults[path] = base
             plain = float('nan')
             if args.method == 'classical':
                 ratio, figures = rate(shipped, tuned, tr)
@@ -226,7 +229,7 @@ def main(argv=None):
           f'{worst["held_out"][1]:.3f} (target: held out at least 25 % below the default)')
     floor = ''
     if args.per_bag:
-        highest = per_bag(shipped, params, settings, names, held)
+        highest = per_bag(shipped, params, settings, names, held, defaults)
         floor = f'heldout_per_bag_worst_ratio={highest:.4f} '
     print(f'corpus_tuning heldout_worst_ratio_default={worst["held_out"][0]:.4f} '
           f'heldout_worst_ratio_cotuned={worst["held_out"][1]:.4f} '
