@@ -8,8 +8,10 @@ on the perceived angular-velocity error, the prediction cutoff and the terminal 
 surge and sway, the horizon and the decay of the held prediction. Every candidate runs the whole
 chain
 (:func:`~washout_ros.core.chain.simulate`, ``method='mpc'``, the live prediction) on the tuning
-set (``fig6`` and ``scenarios.REALISTIC`` at 100 Hz) in the one-occupant and the SPAAG cabin;
-the held-out manoeuvres (``scenarios.HELD_OUT``) are never seen.
+set (``fig6``, ``scenarios.REALISTIC`` and, for the two kinds those lack, a curve and a rough
+motorway from the corpus's training seeds, ``cornering_1`` and ``motorway_rough_1``,
+:func:`~washout_ros.core.scenarios.corpus_scenario`; 100 Hz) in the one-occupant and the SPAAG
+cabin; the held-out manoeuvres (``scenarios.HELD_OUT``) are never seen.
 
 Objective, lower is better, relative to the shipped classical default in the same cabin: the
 worst over the cases of the driver's specific-force MSE ratio to the default's, plus
@@ -37,9 +39,17 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
 from washout_ros.core.chain import load_config, simulate  # noqa: E402
-from washout_ros.core.scenarios import HELD_OUT, make_scenario, REALISTIC  # noqa: E402
+from washout_ros.core.scenarios import (  # noqa: E402
+    CORPUS_KINDS,
+    corpus_scenario,
+    HELD_OUT,
+    make_scenario,
+    REALISTIC,
+)
 
-TUNING = ('fig6',) + REALISTIC
+#: the corpus's training seeds of the kinds the bundled tuning set lacks (until this release
+#: it had no curve and no rough motorway, and the surge and sway split was tuned without one)
+TUNING = ('fig6',) + REALISTIC + ('cornering_1', 'motorway_rough_1')
 CABINS = ('config/washout.yaml', 'config/spaag.yaml')
 #: the groups of parameters searched, name -> (low, high), drawn log-uniform; the first stage
 #: searched ``split``, the second ``weights`` about its result
@@ -50,6 +60,7 @@ GROUPS = {
     'weights': {'weight_f_xy': (0.3, 3.0), 'weight_pos_xy': (0.1, 10.0),
                 'weight_vel_xy': (0.1, 10.0), 'weight_acc_xy': (0.005, 0.5),
                 'horizon_s': (0.6, 3.0), 'decay_s': (0.1, 3.0)},
+    'persistence': {'persistence_s': (1.0, 5.0), 'persistence_share': (0.2, 1.0)},
 }
 
 
@@ -63,6 +74,8 @@ PARAMETERS = {
     'weight_vel_xy': ('weight_velocity', (0, 1)),
     'weight_acc_xy': ('weight_acceleration', (0, 1)),
     'horizon_s': ('horizon_s', None), 'decay_s': ('prediction_decay_s', None),
+    'persistence_s': ('prediction_persistence_s', None),
+    'persistence_share': ('prediction_persistence_share', None),
 }
 
 
@@ -78,6 +91,14 @@ def mpc_of(m, x):
     return m
 
 
+def scenario(name):
+    """A bundled manoeuvre, or ``<kind>_<seed>`` of the corpus."""
+    kind, _, seed = name.rpartition('_')
+    if kind in CORPUS_KINDS and seed.isdigit():
+        return corpus_scenario(kind, int(seed), 100.0)
+    return make_scenario(name, 100.0)
+
+
 def _cases(names):
     return [(s, c) for s in names for c in CABINS]
 
@@ -88,7 +109,7 @@ _DEFAULTS = {}
 def _default(scen, cabin):
     key = (scen, cabin)
     if key not in _DEFAULTS:
-        s = make_scenario(scen, 100.0)
+        s = scenario(scen)
         r = simulate(load_config(os.path.join(ROOT, cabin)), s.t, s.specific_force,
                      s.angular_velocity).fidelity['driver']
         _DEFAULTS[key] = (r.mse_specific_force, r.mse_angular_velocity)
@@ -100,7 +121,7 @@ def evaluate(job):
     x, names = job
     out = []
     for scen, cabin in _cases(names):
-        s = make_scenario(scen, 100.0)
+        s = scenario(scen)
         config = load_config(os.path.join(ROOT, cabin))
         config = dataclasses.replace(config, mpc=mpc_of(config.mpc, x))
         res = simulate(config, s.t, s.specific_force, s.angular_velocity, method='mpc')

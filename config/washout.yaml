@@ -71,9 +71,11 @@
         jerk: [0.01, 0.01, 0.01, 0.01, 0.01, 0.01]
       terminal_weight: 1.94                # cost-to-go of where the horizon ends
       # above: the classical filter's motion (road noise); per axis x, y, z, roll, pitch, yaw
-      split_hz: [2.46, 2.46, 0.062, 0.0373, 0.0373, 0.0848]
+      split_hz: [1.2, 1.2, 0.062, 0.0373, 0.0373, 0.0848]
       prediction_cutoff_hz: 0.323          # held: the motion below 0.323 Hz ...
       prediction_decay_s: 0.5              # ... fading over 0.5 s
+      prediction_persistence_s: 0.0        # >0: what kept its sign this long is held, unfaded
+      prediction_persistence_share: 1.0    # ... this share of it
       budget_s: 0.005                      # a live solve past 5 ms falls back (diagnostics)
       length_margin_m: 0.005
       rate_margin: 0.3                     # reserve for the classical part above the split

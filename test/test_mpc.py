@@ -188,6 +188,10 @@ def test_parameters_are_checked():
         MpcParameters(horizon_steps=2.5)
     with pytest.raises(ConfigError, match='rate_margin'):
         MpcParameters(rate_margin=1.0)
+    with pytest.raises(ConfigError, match='prediction_persistence_share'):
+        MpcParameters(prediction_persistence_share=1.5)
+    with pytest.raises(ConfigError, match='prediction_persistence_s'):
+        MpcParameters(prediction_persistence_s=-1.0)
 
 
 def test_the_optimal_bound_is_below_the_mpc_and_inside_the_limits():
@@ -327,3 +331,69 @@ def test_a_noisy_first_sample_is_not_rendered_as_a_sustained_cue():
         out = make_cueing(config, method=method).run(t, f, w, preview=preview)
         assert np.abs(out.pose[:, 2]).max() < heave, (method, preview)
         assert np.abs(out.pose[:, 3]).max() < 1e-3, (method, preview)
+
+
+def _references(mpc, f, w, t):
+    """The constant prediction each solve of ``mpc`` is given, (solves, N, 6), and the stamps."""
+    cue = MpcCueing(WashoutParameters(), mpc, GEOMETRY)
+    refs, stamps = [], []
+    solve = cue._solve
+
+    def recording(x0, ref):
+        refs.append(ref.copy())
+        return solve(x0, ref)
+
+    cue._solve = recording
+    for k in range(t.size):
+        cue.step(round(t[k] * 1e9), f[k], w[k])
+        stamps += [t[k]] * (len(refs) - len(stamps))
+    return np.array(refs), np.array(stamps)
+
+
+def test_a_motion_that_has_lasted_is_predicted_to_last_and_one_that_reverses_is_not():
+    # the live prediction holds the low-passed motion, decaying over prediction_decay_s; with
+    # prediction_persistence_s the part that kept its sign over that window, its least
+    # magnitude there (or prediction_persistence_share of it), is held undecayed (module doc,
+    # *Prediction*)
+    t = np.arange(0.0, 16.0, 0.01)
+    mpc = MpcParameters(prediction_persistence_s=2.5)
+    off = mpc.replace(prediction_persistence_s=0.0)
+    h = horizon_steps_s(mpc)
+    edges = np.concatenate([[0.0], np.cumsum(h)])
+    tau = mpc.prediction_decay_s
+    hold = (np.exp(-edges[:-1] / tau) - np.exp(-edges[1:] / tau)) * tau / h
+    lag = 1.0 / (2 * np.pi * mpc.prediction_cutoff_hz) + 1.0 / (2 * np.pi * mpc.split_hz[1])
+
+    # a curve: 1 m/s^2 of sway held 16 s. Predicted to last the horizon, not to fade to a
+    # tenth of it by its end
+    f, w = _rest(t.size)
+    f[:, 1] = 1.0
+    refs, stamps = _references(mpc, f, w, t)
+    refs_off = _references(off, f, w, t)[0]
+    assert_allclose(refs[-1][:, 1], 1.0, rtol=0.01)
+    assert refs_off[-1][-1, 1] < 0.15
+    # not before it has lasted that long (without the split, whose low-pass starts from rest,
+    # the prediction's low-pass starts at the first sample)
+    refs, stamps = _references(mpc.replace(split_hz=0.0), f, w, t)
+    refs_off = _references(off.replace(split_hz=0.0), f, w, t)[0]
+    early = stamps < 2.49
+    assert early.sum() > 100
+    assert_allclose(refs[early], refs_off[early], atol=1e-12)
+    assert_allclose(refs[-1][:, 1], 1.0, rtol=0.01)
+
+    # a slow ramp, 0.1 m/s^3: what lasted is its least magnitude over the window, the
+    # low-passed ramp 2.5 s ago; the rest decays as without persistence
+    f[:, 1] = 0.1 * t
+    refs, stamps = _references(mpc, f, w, t)
+    refs_off = _references(off, f, w, t)[0]
+    now = stamps[-1]
+    lasted = 0.1 * (now - 2.5 - lag)
+    assert_allclose((refs[-1] - refs_off[-1])[:, 1], lasted * (1.0 - hold), rtol=0.02)
+    # held in part: the share of it
+    half = _references(mpc.replace(prediction_persistence_share=0.5), f, w, t)[0]
+    assert_allclose((half[-1] - refs_off[-1])[:, 1], 0.5 * lasted * (1.0 - hold), rtol=0.02)
+
+    # a slalom, 0.4 Hz: its sign changes within every 2.5 s, so nothing has lasted; the
+    # prediction is the decaying one
+    f[:, 1] = 2.0 * np.sin(2 * np.pi * 0.4 * t)
+    assert_allclose(_references(mpc, f, w, t)[0], _references(off, f, w, t)[0], atol=1e-12)

@@ -65,6 +65,8 @@ MPC_PARAMETER_NAMES = {
     'mpc.weight.jerk': 'weight_jerk',
     'mpc.prediction_cutoff_hz': 'prediction_cutoff_hz',
     'mpc.prediction_decay_s': 'prediction_decay_s',
+    'mpc.prediction_persistence_s': 'prediction_persistence_s',
+    'mpc.prediction_persistence_share': 'prediction_persistence_share',
     'mpc.terminal_weight': 'terminal_weight',
     'mpc.split_hz': 'split_hz',
     'mpc.budget_s': 'budget_s',

@@ -57,7 +57,18 @@ Prediction
 ``'constant'`` (live): the vehicle's motion low-passed at ``prediction_cutoff_hz`` is held over
 the horizon (decaying with ``prediction_decay_s`` when that is set), and what lies above the
 cutoff (road noise, 1-8 Hz, which cannot be predicted) fades from its present value with the
-cutoff's time constant. ``'preview'`` (replay): the bag's own future, averaged over each step.
+cutoff's time constant. With ``prediction_persistence_s`` the part of the low-passed motion
+that has lasted is held without decay: on each axis, when the low-passed motion has kept one
+sign over the last ``prediction_persistence_s``, ``prediction_persistence_share`` of the least
+magnitude it had over that window is predicted to last the whole horizon, and only the rest
+decays. A curve or a braking that has lasted a few seconds is predicted to go on (with the
+decay alone the MPC sees every sustained motion end within half a second, so it never tilts
+far enough for it, and lets the tilt fall back while the vehicle still brakes or corners); a
+lane change or a slalom, whose motion reverses within the window, keeps the decaying
+prediction. The share is the odds that what has lasted lasts the horizon, the prediction
+their expected value: held whole, the tilt built for a launch that then ends takes seconds to
+unwind within the tilt-rate threshold, a false cue the horizon did not foresee. ``'preview'``
+(replay): the bag's own future, averaged over each step.
 
 Frequency split
 ---------------
@@ -69,9 +80,12 @@ MPC's. Road noise (1-8 Hz) cannot be predicted, and an MPC that holds its input 
 period renders it late: on motorway_rough that made the cue worse than a platform standing
 still, where the classical filter, which follows every sample, renders it well. The split is
 the structure of frequency-splitting MPC cueing (arXiv 2309.01689). The defaults
-(``bench/tune_mpc.py``) leave the MPC surge and sway below about 2.5 Hz, where prediction and
-the workspace matter and tilt coordination lives, and give heave and the vehicle's own
-rotation to the classical filter almost whole (splits of 0.04-0.08 Hz): the MPC cannot
+(``bench/tune_mpc.py``) leave the MPC surge and sway below 1.2 Hz, where prediction and the
+workspace matter and tilt coordination lives (at 2.46 Hz, the value before a rough motorway
+was in the tuning set, the MPC rendered the 1.2-3 Hz part of its road noise late, and the
+driver's surge and sway error on that road was the classical filter's or worse), and give
+heave and the vehicle's own rotation to the classical filter almost whole (splits of
+0.04-0.08 Hz): the MPC cannot
 sustain them either, and rendered late they were most of its error on the rough roads
 (README, *Model predictive cueing*). The MPC still tilts the cabin for surge and sway. The
 part beside it is inside its constraints where it can be: the actuator lengths are
@@ -111,6 +125,7 @@ The reference is clipped to :data:`REFERENCE_LIMITS`. Offline (replay, the optim
 budget is not applied, so results do not depend on the machine's load.
 """
 
+import collections
 from dataclasses import dataclass, field, fields, replace
 import math
 import time
@@ -165,7 +180,9 @@ class MpcParameters:
     ratio of the driver's perceived specific-force MSE to the shipped classical default's,
     with no fallbacks and the limits cutting nothing; then the split per axis, the
     angular-velocity weight, the prediction cutoff and the terminal weight by
-    ``bench/tune_mpc.py`` (both cabins); README, "Model predictive cueing".
+    ``bench/tune_mpc.py`` (both cabins), and last the surge and sway split and the
+    persistence of the prediction by the same bench on a tuning set that also holds a curve
+    and a rough motorway; README, "Model predictive cueing".
 
     Attributes
     ----------
@@ -181,6 +198,10 @@ class MpcParameters:
     weight_jerk : (6,) on the change of the input, per m/s^3 and rad/s^3
     prediction_cutoff_hz : the constant prediction holds the motion below this frequency
     prediction_decay_s : time constant of the held motion's decay, s (0: held)
+    prediction_persistence_s : the low-passed motion that has kept its sign this long is held
+        without decay, its least magnitude over that window (module doc, *Prediction*), s
+        (0: off)
+    prediction_persistence_share : the share of that least magnitude held (0-1)
     split_hz : (6,) frequency split per axis [x, y, z, roll, pitch, yaw], Hz: above it the
         classical filter running beside renders the motion, below it the MPC; 0 on every axis:
         the MPC renders everything; module doc, *Frequency split*
@@ -206,13 +227,18 @@ class MpcParameters:
     weight_jerk: np.ndarray = _vec(0.01, 0.01, 0.01, 0.01, 0.01, 0.01)
     prediction_cutoff_hz: float = 0.323
     prediction_decay_s: float = 0.5
+    prediction_persistence_s: float = 0.0
+    prediction_persistence_share: float = 1.0
     terminal_weight: float = 1.94
-    split_hz: np.ndarray = _vec(2.46, 2.46, 0.062, 0.0373, 0.0373, 0.0848)
+    split_hz: np.ndarray = _vec(1.2, 1.2, 0.062, 0.0373, 0.0373, 0.0848)
     budget_s: float = 0.005
     length_margin_m: float = 0.005
     rate_margin: float = 0.3
     max_iter: int = 1000
 
+    _MAY_BE_ZERO = ('prediction_decay_s', 'prediction_persistence_s',
+                    'prediction_persistence_share', 'terminal_weight',
+                    'budget_s', 'length_margin_m', 'rate_margin', 'fine_steps')
     _SIZES = {'weight_specific_force': 3, 'weight_angular_velocity': 3, 'weight_position': 6,
               'weight_velocity': 6, 'weight_acceleration': 6, 'weight_jerk': 6,
               'split_hz': 6}
@@ -242,12 +268,12 @@ class MpcParameters:
             if integer and number != value:
                 raise ConfigError(f'{f.name} must be a whole number, got {value!r}')
             if not math.isfinite(number) or number < 0 or (
-                    number == 0 and f.name not in ('prediction_decay_s', 'terminal_weight',
-                                                    'budget_s',
-                                                    'length_margin_m', 'rate_margin',
-                                                    'fine_steps')):
+                    number == 0 and f.name not in self._MAY_BE_ZERO):
                 raise ConfigError(f'{f.name} must be a positive finite number, got {value!r}')
             object.__setattr__(self, f.name, number)
+        if self.prediction_persistence_share > 1.0:
+            raise ConfigError(f'prediction_persistence_share must be within 0-1, got '
+                              f'{self.prediction_persistence_share!r}')
         if self.fine_steps > self.horizon_steps:
             raise ConfigError(f'fine_steps ({self.fine_steps}) must not exceed horizon_steps '
                               f'({self.horizon_steps})')
@@ -719,6 +745,7 @@ class MpcCueing:
         self._next_solve_ns = None
         self._last_stamp_ns = None
         self._lp = None
+        self._lp_history = collections.deque()     # (stamp ns, low-passed motion) per solve
         self._last_error = np.zeros(6)
         self._plan = None
         self._plan_start_ns = None
@@ -778,9 +805,31 @@ class MpcCueing:
 
     # -- prediction --------------------------------------------------------------------------
 
-    def _reference(self, r_now):
-        """Constant prediction over the horizon (module doc, *Prediction*), (N, 6)."""
+    def _persistent(self, stamp_ns):
+        """The part of the low-passed motion predicted to last (module doc, *Prediction*): per
+        axis, where it kept its sign over the last ``prediction_persistence_s``, the share
+        ``prediction_persistence_share`` of its least magnitude there, with that sign, else 0;
+        (6,)."""
+        window = self.mpc.prediction_persistence_s
         lp = self._lp
+        if window <= 0.0:
+            return np.zeros(6)
+        history = self._lp_history
+        history.append((stamp_ns, lp.copy()))
+        start = stamp_ns - round(window * 1e9)
+        while len(history) > 1 and history[1][0] <= start:
+            history.popleft()
+        if history[0][0] > start:            # not that long yet
+            return np.zeros(6)
+        past = np.array([v for _, v in history])
+        same = np.all(past * lp > 0.0, axis=0)
+        return np.where(same, np.sign(lp) * np.abs(past).min(axis=0), 0.0) * \
+            self.mpc.prediction_persistence_share
+
+    def _reference(self, r_now, stamp_ns):
+        """Constant prediction over the horizon (module doc, *Prediction*), (N, 6)."""
+        persistent = self._persistent(stamp_ns)
+        lp = self._lp - persistent
         edges = self._edges
         h = self._h
         wc = 2.0 * math.pi * self.mpc.prediction_cutoff_hz
@@ -789,7 +838,8 @@ class MpcCueing:
         tau = self.mpc.prediction_decay_s
         hold = (np.exp(-edges[:-1] / tau) - np.exp(-edges[1:] / tau)) * tau / h if tau > 0 \
             else np.ones_like(h)
-        return hold[:, None] * lp[None, :] + fade[:, None] * (r_now - lp)[None, :]
+        return (persistent[None, :] + hold[:, None] * lp[None, :]
+                + fade[:, None] * (r_now - self._lp)[None, :])
 
     def _update_lowpass(self, r_now, dt_s):
         if self._lp is None:
@@ -847,7 +897,8 @@ class MpcCueing:
             self._advance(dt_s)
         self._update_lowpass(r_now, 0.0 if first else dt_s)
         if self._next_solve_ns is None or stamp_ns >= self._next_solve_ns:
-            ref = preview(stamp_ns) if preview is not None else self._reference(r_now)
+            ref = preview(stamp_ns) if preview is not None else \
+                self._reference(r_now, stamp_ns)
             if self._solve(self._x, ref):
                 self._plan_start_ns = stamp_ns
                 self._u = self._plan[0].copy()

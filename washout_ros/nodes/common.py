@@ -548,6 +548,11 @@ _MPC_DOC = {
                                  0.01, 100.0),
     'mpc.prediction_decay_s': ("time constant of the held motion's decay over the horizon, s "
                                '(0: held)', 0.0, 100.0),
+    'mpc.prediction_persistence_s': ('the low-passed motion that has kept its sign this long is '
+                                     'held without decay (its least magnitude over that '
+                                     'window), s (0: off)', 0.0, 100.0),
+    'mpc.prediction_persistence_share': ('the share of what has lasted that the prediction '
+                                         'holds (the odds it lasts the horizon)', 0.0, 1.0),
     'mpc.terminal_weight': ('scale of the terminal cost: the cost-to-go of bringing the '
                             'platform home from where the horizon ends (0: none)', 0.0, 1e3),
     'mpc.split_hz': ('frequency split per axis [x, y, z, roll, pitch, yaw]: the classical '
