@@ -59,27 +59,27 @@
     method: classical
     mpc:
       control_period_s: 0.02               # a solve every 20 ms; the output follows every sample
-      horizon_s: 1.2
+      horizon_s: 1.4
       horizon_steps: 20                    # 5 of 20 ms, then 15 sharing the rest
       fine_steps: 5
       weight:                              # on the perceived error, and the pull home
-        specific_force: [1.0, 1.0, 1.0]    # per m/s^2
+        specific_force: [1.46, 1.46, 1.0]  # per m/s^2
         angular_velocity: [9.9, 9.9, 9.9]      # per rad/s
-        position: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]   # per m, rad
-        velocity: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]   # per m/s, rad/s
-        acceleration: [0.05, 0.05, 0.05, 0.05, 0.05, 0.05]
+        position: [0.6, 0.6, 1.0, 1.0, 1.0, 1.0]   # per m, rad
+        velocity: [0.186, 0.186, 1.0, 1.0, 1.0, 1.0]   # per m/s, rad/s
+        acceleration: [0.139, 0.139, 0.05, 0.05, 0.05, 0.05]
         jerk: [0.01, 0.01, 0.01, 0.01, 0.01, 0.01]
       terminal_weight: 1.94                # cost-to-go of where the horizon ends
       # above: the classical filter's motion (road noise); per axis x, y, z, roll, pitch, yaw
       split_hz: [1.2, 1.2, 0.062, 0.0373, 0.0373, 0.0848]
       prediction_cutoff_hz: 0.323          # held: the motion below 0.323 Hz ...
-      prediction_decay_s: 0.5              # ... fading over 0.5 s
+      prediction_decay_s: 0.287            # ... fading over 0.29 s
       prediction_persistence_s: 0.0        # >0: what kept its sign this long is held, unfaded
       prediction_persistence_share: 1.0    # ... this share of it
       budget_s: 0.005                      # a live solve past 5 ms falls back (diagnostics)
       length_margin_m: 0.005
       rate_margin: 0.3                     # reserve for the classical part above the split
-      max_iter: 1000
+      max_iter: 4000                       # rare hard solves converge (live: the budget caps them)
 
     # The Stewart platform: PlatformGeometry.from_radii (semi-regular hexagon, leg_1..leg_6
     # counter-clockwise from -x/2 spacing; see washout_ros/core/platform.py). A mid-size

@@ -140,8 +140,12 @@ def test_a_failed_solve_falls_back_without_a_jump_and_is_counted(monkeypatch):
     # largest step (plus the rate change one held acceleration allows)
     step = np.abs(np.diff(out[:, :6], axis=0)).max(axis=0)
     assert np.all(step <= 1.5 * np.abs(np.diff(ref.pose, axis=0)).max(axis=0) + 1e-6)
-    # the plan carries the platform while the solver fails: close to the solved run
-    assert np.abs(out[:, 0] - ref.pose[:, 0]).max() < 0.02
+    # the plan carries the platform while the solver fails (solves 50-59, 0.98-1.18 s):
+    # close to the solved run until the next solve (after it the two runs re-plan from
+    # states a few millimetres apart, and part as slowly as the home pull brings them back)
+    during = t < 1.2
+    assert np.abs(out[during, 0] - ref.pose[during, 0]).max() < 0.005
+    assert np.abs(out[:, 0] - ref.pose[:, 0]).max() < 0.05
 
 
 def test_tilt_rate_stays_within_the_threshold_of_the_vehicle_rotation():

@@ -216,17 +216,17 @@ class MpcParameters:
     """
 
     control_period_s: float = 0.02
-    horizon_s: float = 1.2
+    horizon_s: float = 1.4
     horizon_steps: int = 20
     fine_steps: int = 5
-    weight_specific_force: np.ndarray = _vec(1.0, 1.0, 1.0)
+    weight_specific_force: np.ndarray = _vec(1.46, 1.46, 1.0)
     weight_angular_velocity: np.ndarray = _vec(9.9, 9.9, 9.9)
-    weight_position: np.ndarray = _vec(1.0, 1.0, 1.0, 1.0, 1.0, 1.0)
-    weight_velocity: np.ndarray = _vec(1.0, 1.0, 1.0, 1.0, 1.0, 1.0)
-    weight_acceleration: np.ndarray = _vec(0.05, 0.05, 0.05, 0.05, 0.05, 0.05)
+    weight_position: np.ndarray = _vec(0.6, 0.6, 1.0, 1.0, 1.0, 1.0)
+    weight_velocity: np.ndarray = _vec(0.186, 0.186, 1.0, 1.0, 1.0, 1.0)
+    weight_acceleration: np.ndarray = _vec(0.139, 0.139, 0.05, 0.05, 0.05, 0.05)
     weight_jerk: np.ndarray = _vec(0.01, 0.01, 0.01, 0.01, 0.01, 0.01)
     prediction_cutoff_hz: float = 0.323
-    prediction_decay_s: float = 0.5
+    prediction_decay_s: float = 0.287
     prediction_persistence_s: float = 0.0
     prediction_persistence_share: float = 1.0
     terminal_weight: float = 1.94
@@ -234,7 +234,7 @@ class MpcParameters:
     budget_s: float = 0.005
     length_margin_m: float = 0.005
     rate_margin: float = 0.3
-    max_iter: int = 1000
+    max_iter: int = 4000
 
     _MAY_BE_ZERO = ('prediction_decay_s', 'prediction_persistence_s',
                     'prediction_persistence_share', 'terminal_weight',
