@@ -62,8 +62,9 @@ that has lasted is held without decay: on each axis, when the low-passed motion 
 sign over the last ``prediction_persistence_s``, ``prediction_persistence_share`` of the least
 magnitude it had over that window is predicted to last the whole horizon, and only the rest
 decays. A curve or a braking that has lasted a few seconds is predicted to go on (with the
-decay alone the MPC sees every sustained motion end within half a second, so it never tilts
-far enough for it, and lets the tilt fall back while the vehicle still brakes or corners); a
+decay alone the MPC sees every sustained motion end within a fraction of a second, so it
+never tilts far enough for it, and lets the tilt fall back while the vehicle still brakes or
+corners); a
 lane change or a slalom, whose motion reverses within the window, keeps the decaying
 prediction. The share is the odds that what has lasted lasts the horizon, the prediction
 their expected value: held whole, the tilt built for a launch that then ends takes seconds to
@@ -180,9 +181,10 @@ class MpcParameters:
     ratio of the driver's perceived specific-force MSE to the shipped classical default's,
     with no fallbacks and the limits cutting nothing; then the split per axis, the
     angular-velocity weight, the prediction cutoff and the terminal weight by
-    ``bench/tune_mpc.py`` (both cabins), and last the surge and sway split and the
-    persistence of the prediction by the same bench on a tuning set that also holds a curve
-    and a rough motorway; README, "Model predictive cueing".
+    ``bench/tune_mpc.py`` (both cabins), and last the surge and sway split, then the surge
+    and sway weights, the horizon and the decay (``--group weights``), and the persistence of
+    the prediction (left off) by the same bench on a tuning set that also holds a curve and a
+    rough motorway; README, "Model predictive cueing".
 
     Attributes
     ----------
