@@ -671,8 +671,12 @@ def settle(fitness, x, lower, upper, reference, tolerance, step=0.05, bound_tole
     out = np.where(held, ref, x)
     nfev = len(rows)
     fun = f_x
+
+    def at(row):
+        return float(np.asarray(fitness(row[None, :]), dtype=float).reshape(-1)[0])
+
     if held.any():
-        fun = float(np.asarray(fitness(out[None, :]), dtype=float).reshape(-1)[0])
+        fun = at(out)
         nfev += 1
         if not fun - f_x <= tolerance * scale:
             # flat one at a time, not together (two coordinates that each leave a constraint
@@ -684,7 +688,7 @@ def settle(fitness, x, lower, upper, reference, tolerance, step=0.05, bound_tole
                     continue
                 row = out.copy()
                 row[i] = ref[i]
-                f_row = float(np.asarray(fitness(row[None, :]), dtype=float).reshape(-1)[0])
+                f_row = at(row)
                 nfev += 1
                 if f_row - f_x <= tolerance * scale:
                     out, fun = row, f_row
