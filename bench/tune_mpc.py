@@ -14,7 +14,9 @@ motorway from the corpus's training seeds, ``cornering_1`` and ``motorway_rough_
 cabin; the held-out manoeuvres (``scenarios.HELD_OUT``) are never seen.
 
 Objective, lower is better, relative to the shipped classical default in the same cabin: the
-worst over the cases of the driver's specific-force MSE ratio to the default's, plus
+worst over the cases of the driver's specific-force MSE ratio to the default's plus half their
+mean (the worst alone is pinned by the SPAAG's rough motorway, whose heave no MPC tuning
+changes, and left every other case unpriced), plus
 ``0.2 max(0, w - 1)`` with ``w`` the worst angular-velocity MSE ratio to the default's (the
 issue asks for no worse), plus ``20 max(0, limited - 0.01)`` (the limiter after the MPC may
 cut at most 1 % of samples). Prints the best candidates and, for the best, the held-out
@@ -134,7 +136,7 @@ def evaluate(job):
 
 def objective(ratios):
     r = np.array(ratios)
-    return float(r[:, 0].max() + 0.2 * max(0.0, r[:, 1].max() - 1.0)
+    return float(r[:, 0].max() + 0.5 * r[:, 0].mean() + 0.2 * max(0.0, r[:, 1].max() - 1.0)
                  + 20.0 * max(0.0, r[:, 2].max() - 0.01))
 
 

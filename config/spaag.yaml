@@ -55,6 +55,8 @@
     transfer:
       angular_acceleration_cutoff_hz: 20.0  # band-limited derivative of the gyro (eq. 5)
     method: classical           # or mpc; the mpc.* values are the code's defaults (washout.yaml)
+    mpc:                        # but for the head the MPC perceives at: above the platform
+      head_position_m: [0.0, 0.0, 0.75]   # centre at the driver's head height (README)
 
     cabin:
       platform_centre_m: [0.8, 0.0, 0.0]

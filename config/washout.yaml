@@ -74,12 +74,13 @@
       split_hz: [1.2, 1.2, 0.062, 0.0373, 0.0373, 0.0848]
       prediction_cutoff_hz: 0.323          # held: the motion below 0.323 Hz ...
       prediction_decay_s: 0.287            # ... fading over 0.29 s
-      prediction_persistence_s: 0.0        # >0: what kept its sign this long is held, unfaded
-      prediction_persistence_share: 1.0    # ... this share of it
+      prediction_persistence_s: 4.01       # what kept its sign this long is held, unfaded
+      prediction_persistence_share: 0.478  # ... this share of it (0 s: off)
       budget_s: 0.005                      # a live solve past 5 ms falls back (diagnostics)
       length_margin_m: 0.005
       rate_margin: 0.3                     # reserve for the classical part above the split
       max_iter: 4000                       # rare hard solves converge (live: the budget caps them)
+      head_position_m: [0.0, 0.0, 0.85]    # the head it perceives at: the driver's (below)
 
     # The Stewart platform: PlatformGeometry.from_radii (semi-regular hexagon, leg_1..leg_6
     # counter-clockwise from -x/2 spacing; see washout_ros/core/platform.py). A mid-size

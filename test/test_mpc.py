@@ -360,7 +360,7 @@ def test_a_motion_that_has_lasted_is_predicted_to_last_and_one_that_reverses_is_
     # magnitude there (or prediction_persistence_share of it), is held undecayed (module doc,
     # *Prediction*)
     t = np.arange(0.0, 16.0, 0.01)
-    mpc = MpcParameters(prediction_persistence_s=2.5)
+    mpc = MpcParameters(prediction_persistence_s=2.5, prediction_persistence_share=1.0)
     off = mpc.replace(prediction_persistence_s=0.0)
     h = horizon_steps_s(mpc)
     edges = np.concatenate([[0.0], np.cumsum(h)])
@@ -401,3 +401,57 @@ def test_a_motion_that_has_lasted_is_predicted_to_last_and_one_that_reverses_is_
     # prediction is the decaying one
     f[:, 1] = 2.0 * np.sin(2 * np.pi * 0.4 * t)
     assert_allclose(_references(mpc, f, w, t)[0], _references(off, f, w, t)[0], atol=1e-12)
+
+
+def test_the_model_feels_the_head_move_through_its_lever_arm():
+    # the model's specific force at the head (its error, less the vehicle's) against the
+    # package's perception of the simulator head (the head's position p + R r differentiated
+    # twice, the exact kinematics): small rotations about the washout point at the centre,
+    # each with its own frequency, move a head off every axis through alpha x r
+    from washout_ros.core.mpc import _Model, _N_PLATFORM
+    from washout_ros.core.perception import Occupant, Perception
+    head = np.array([0.3, -0.2, 0.85])
+    t = np.arange(0.0, 6.0, 1e-3)
+    amp, freq = np.array([4e-3, 5e-3, 6e-3]), np.array([0.7, 0.5, 0.9])
+    wt = 2 * np.pi * freq[None, :] * t[:, None]
+    w2 = (2 * np.pi * freq) ** 2
+    pose = np.zeros((t.size, 6))
+    pose[:, 3:6] = amp * np.sin(wt)
+    rate = amp * 2 * np.pi * freq * np.cos(wt)
+    alpha = -w2 * pose[:, 3:6]
+    f, w = _rest(t.size)
+    perception = Perception([Occupant('driver', 'driver', head)], np.zeros(3), G,
+                            derivative_cutoff_hz=200.0)
+    felt = perception.run(t, f, w, pose).head['driver'][2]
+    model = _Model(G)
+    model.set_lever(head)
+    x = np.concatenate([pose, np.zeros((t.size, 3)), rate], axis=1)
+    u = np.concatenate([np.zeros((t.size, 3)), alpha], axis=1)
+    modelled = x @ model.ce[0:3, :_N_PLATFORM].T + u @ model.de[0:3].T + [0.0, 0.0, G]
+    lever = np.cross(alpha, head)
+    keep = t > 1.0                        # the derivative filters' start-up
+    for i in range(3):
+        err = np.sqrt(np.mean((modelled[keep, i] - felt[keep, i]) ** 2))
+        assert err < 0.05 * np.sqrt(np.mean(lever[keep, i] ** 2)), i
+
+
+def test_a_washout_position_set_later_gives_the_cue_of_one_built_there():
+    # the lever arm from the washout point to the head is updated in place (a ramp at
+    # runtime); without the terminal cost (built with the first lever arm) it is the cue of
+    # an MPC built at the new position
+    t = np.arange(0.0, 4.0, 0.01)
+    f, w = _rest(t.size)
+    f[:, 0] += 2.0 * np.sin(2 * np.pi * 0.4 * t)
+    w[:, 1] = 0.1 * np.sin(2 * np.pi * 0.6 * t)
+    mpc = MpcParameters(terminal_weight=0.0)
+    r = (0.0, 0.0, 0.6)
+    later = MpcCueing(WashoutParameters(), mpc, GEOMETRY)
+    later.washout_position = r
+    built = MpcCueing(WashoutParameters(), mpc, GEOMETRY, washout_position=r,
+                      platform_centre=(0.0, 0.0, 0.0))
+    pose = later.run(t, f, w).pose
+    assert_allclose(pose, built.run(t, f, w).pose, atol=1e-9)
+    assert_allclose(later._model.lever, [0.0, 0.0, 0.25])
+    # and the lever arm matters: at the centre (0.85 m below the head) the cue differs
+    assert np.abs(pose - MpcCueing(WashoutParameters(), mpc, GEOMETRY).run(t, f, w).pose
+                  ).max() > 1e-3

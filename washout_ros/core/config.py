@@ -73,6 +73,7 @@ MPC_PARAMETER_NAMES = {
     'mpc.length_margin_m': 'length_margin_m',
     'mpc.rate_margin': 'rate_margin',
     'mpc.max_iter': 'max_iter',
+    'mpc.head_position_m': 'head_position_m',
 }
 
 

@@ -16,16 +16,33 @@ State: the pose ``q = [x, y, z, roll, pitch, yaw]`` of the washout point W and i
 rates), double integrators of the input ``u`` (translational and Euler-angle accelerations,
 held over each step), and the states of the vestibular model (the package's otolith and canal
 models, :mod:`~washout_ros.core.vestibular`, three axes each) driven by the error between what
-the simulator renders and the vehicle's motion at W:
+the simulator renders at the occupant's head and the vehicle's motion at W:
 
 .. math::
 
-    e_f = u_{xyz} + g\\,[-\\theta,\\ \\varphi,\\ 0] - (f_W - [0, 0, g]), \\qquad
-    e_\\omega = \\dot q_{rpy} - \\omega
+    e_f = u_{xyz} + \\alpha \\times r + g\\,[-\\theta,\\ \\varphi,\\ 0] - (f_W - [0, 0, g]),
+    \\qquad e_\\omega = \\dot q_{rpy} - \\omega
 
 (the small-angle specific force of a tilted cabin, the signs of the classical filter's tilt,
-:mod:`~washout_ros.core.washout`, *Signs*). Because the vestibular models are linear, the
-perceived error is the model applied to the error, so the cost sees what the occupant perceives.
+:mod:`~washout_ros.core.washout`, *Signs*; ``alpha = u_{rpy}``). Because the vestibular models
+are linear, the perceived error is the model applied to the error, so the cost sees what the
+occupant perceives.
+
+The head
+--------
+``r`` is the lever arm from W to the head the model perceives at, ``mpc.head_position_m``
+(relative to the platform centre, as an occupant's) less W's offset from the centre: the
+platform turns about W (about its centre under ``pivot_mode 'paper'``, where the offset is
+zero), so its angular acceleration moves a head above W through ``alpha x r``. The tilt that
+cues a braking starts by throwing the head the other way: a pitch acceleration of 0.5 rad/s^2
+under a head 0.85 m above W is 0.43 m/s^2 of surge, what a tilt of 2.5 degrees cues. The
+perception that measures every
+method (:mod:`~washout_ros.core.perception`) feels it, and a model without it does not: on
+motorway_rough the MPC that knew the future did worse than the one that held the present
+(README, *Model predictive cueing*). The vehicle's side needs no term: the classical part
+above the split renders the vehicle's own rotation about the same point, so its lever arm at
+the head is the vehicle's, and the centripetal ``omega x (omega x r)`` is second order. A
+washout position set at runtime (a ramp) updates ``r`` in place (:meth:`_CueingQP.set_lever`).
 
 Cost, over horizon steps of length ``h_k`` (an integral, so the steps may differ):
 ``sum_k h_k (|W_f y_f|^2 + |W_w y_w|^2 + |W_q q|^2 + |W_v qdot|^2 + |W_u u|^2)
@@ -215,6 +232,10 @@ class MpcParameters:
     rate_margin : fraction of the actuator rate limit kept in reserve (for the classical
         filter's part above the split: road noise moves the actuators fast over millimetres)
     max_iter : OSQP iteration limit
+    head_position_m : (3,) the head whose perception the model describes, relative to the
+        upper-platform centre, platform frame, m (the master occupant's ``head_position_m``):
+        the platform's angular acceleration moves it through its lever arm from the washout
+        point (module doc, *The head*)
     """
 
     control_period_s: float = 0.02
@@ -229,14 +250,15 @@ class MpcParameters:
     weight_jerk: np.ndarray = _vec(0.01, 0.01, 0.01, 0.01, 0.01, 0.01)
     prediction_cutoff_hz: float = 0.323
     prediction_decay_s: float = 0.287
-    prediction_persistence_s: float = 0.0
-    prediction_persistence_share: float = 1.0
+    prediction_persistence_s: float = 4.01
+    prediction_persistence_share: float = 0.478
     terminal_weight: float = 1.94
     split_hz: np.ndarray = _vec(1.2, 1.2, 0.062, 0.0373, 0.0373, 0.0848)
     budget_s: float = 0.005
     length_margin_m: float = 0.005
     rate_margin: float = 0.3
     max_iter: int = 4000
+    head_position_m: np.ndarray = _vec(0.0, 0.0, 0.85)
 
     _MAY_BE_ZERO = ('prediction_decay_s', 'prediction_persistence_s',
                     'prediction_persistence_share', 'terminal_weight',
@@ -248,6 +270,19 @@ class MpcParameters:
     def __post_init__(self):
         for f in fields(self):
             value = getattr(self, f.name)
+            if f.name == 'head_position_m':
+                try:
+                    head = np.array(value, dtype=float).reshape(-1)
+                except (TypeError, ValueError):
+                    head = np.zeros(0)
+                if head.shape != (3,) or not np.all(np.isfinite(head)) or \
+                        np.linalg.norm(head) > 10.0:
+                    raise ConfigError(f'head_position_m must be three finite numbers within 10 '
+                                      f'm of the platform centre (metres, platform frame), got '
+                                      f'{value!r}')
+                head.setflags(write=False)
+                object.__setattr__(self, f.name, head)
+                continue
             if f.name in self._SIZES:
                 n = self._SIZES[f.name]
                 try:
@@ -452,9 +487,18 @@ def _lag_form(a, b, c):
     return a2, b2, c2
 
 
+def _skew(r):
+    """``[r]_x``: ``_skew(r) @ v == r x v``."""
+    return np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
+
+
 class _Model:
     """The linear model of the module doc: platform double integrators and the vestibular model
-    of the error; continuous matrices and their discretisations per step length."""
+    of the error at the head; continuous matrices and their discretisations per step length.
+    The head's lever arm ``r`` from the washout point (:meth:`set_lever`) enters the error
+    through the input, ``e_f += alpha x r = -[r]_x alpha``, so every discretisation is the one
+    at ``r = 0`` plus ``sum_j r_j S_j``: a lever arm that changes (a washout position ramped
+    at runtime) updates values, not the QP's structure."""
 
     def __init__(self, gravity):
         vest = [otolith_system(), canal_system()]
@@ -481,16 +525,36 @@ class _Model:
         b[_N_PLATFORM:, 0:6] = self.bv @ self.de
         b[_N_PLATFORM:, 6:12] = -self.bv
         self.a, self.b = a, b
+        # the input matrix of a unit lever arm along x, y and z (the angular acceleration's
+        # part of the head's specific-force error), each (nx, 6)
+        self._b_lever = []
+        for j in range(3):
+            bj = np.zeros((self.nx, 6))
+            bj[_N_PLATFORM:, 3:6] = self.bv[:, 0:3] @ -_skew(np.eye(3)[j])
+            self._b_lever.append(bj)
+        self.lever = np.zeros(3)
         self._cache = {}
 
-    def discrete(self, h):
-        """``(A, B_u, B_r)`` of one step of ``h`` seconds, input and reference held."""
+    def set_lever(self, r):
+        """The head's lever arm from the washout point, platform frame, (3,) m."""
+        self.lever = np.array(r, dtype=float)
+        self.de[0:3, 3:6] = -_skew(self.lever)
+
+    def discrete_parts(self, h):
+        """``(A, B_u at r = 0, B_r, S)`` of one step of ``h`` seconds, input and reference
+        held; ``S`` (3, nx, 6) the change of ``B_u`` per metre of lever arm along x, y, z."""
         key = round(h * 1e9)
         found = self._cache.get(key)
         if found is None:
-            ad, bd = _zoh(self.a, self.b, h)
-            found = self._cache[key] = (ad, bd[:, :6], bd[:, 6:])
+            ad, bd = _zoh(self.a, np.concatenate([self.b] + self._b_lever, axis=1), h)
+            found = self._cache[key] = (ad, bd[:, :6], bd[:, 6:12],
+                                        bd[:, 12:].reshape(self.nx, 3, 6).transpose(1, 0, 2))
         return found
+
+    def discrete(self, h):
+        """``(A, B_u, B_r)`` of one step of ``h`` seconds at the present lever arm."""
+        ad, bu, br, sens = self.discrete_parts(h)
+        return ad, bu + np.einsum('j,jab->ab', self.lever, sens), br
 
 
 def _cost_to_go(step, h, qx, wu, wj):
@@ -521,6 +585,7 @@ class _CueingQP:
         self.model, self.h, self.mpc, self.geometry = model, np.asarray(steps_s), mpc, geometry
         self.tilt_rate_rp = np.maximum(0.0, np.asarray(tilt_rate_rp, dtype=float)
                                        - _TILT_RATE_RESERVE_RAD_S)
+        self.parts = [model.discrete_parts(h) for h in self.h]
         self.steps = [model.discrete(h) for h in self.h]
         p, nx, nu = mpc, model.nx, 6
         n_steps = self.n_steps = len(self.h)
@@ -561,20 +626,28 @@ class _CueingQP:
 
         rows, cols, vals = [], [], []
 
-        def put(r0, c0, block, dense=False):
+        def put(r0, c0, block, dense=False, mask=None):
             block = np.asarray(block, dtype=float)
-            rr, cc = np.nonzero(np.ones(block.shape, dtype=bool) if dense else block)
+            rr, cc = np.nonzero(np.ones(block.shape, dtype=bool) if dense else
+                                block if mask is None else mask)
             rows.extend(r0 + rr)
             cols.extend(c0 + cc)
             vals.extend(block[rr, cc])
+            return rr, cc
 
+        # the input blocks hold every entry a lever arm can make nonzero, so that a new one
+        # (set_lever) updates their values in place
+        input_entries = []
         for k in range(n_steps):
             a, bu, _ = self.steps[k]
+            _, bu0, _, sens = self.parts[k]
             r0 = k * nx
             put(r0, xi(k), np.eye(nx))
             if k > 0:
                 put(r0, xi(k - 1), -a)
-            put(r0, ui(k), -bu)
+            first = len(vals)
+            mask = (bu0 != 0.0) | np.any(sens != 0.0, axis=0)
+            input_entries.append((first, put(r0, ui(k), -bu, mask=mask)))
         self.n_dyn = n_steps * nx
         first_jacobian = len(vals)
         row = self.n_dyn
@@ -596,9 +669,16 @@ class _CueingQP:
         entry = order.data.astype(np.int64) - 1
         self.A = sp.csc_matrix((np.array(vals)[entry], order.indices, order.indptr),
                                shape=(m, n_z))
-        jacobian = np.nonzero((entry >= first_jacobian)
-                              & (entry < first_jacobian + n_jacobian))[0]
-        self.jac_pos = jacobian[np.argsort(entry[jacobian])]
+        where = np.empty(len(vals), dtype=np.int64)
+        where[entry] = np.arange(len(vals))       # entry number -> place in the CSC data
+        jac_pos = where[first_jacobian:first_jacobian + n_jacobian]
+        input_pos = np.concatenate([where[first:first + rr.size]
+                                    for first, (rr, _) in input_entries])
+        self.ax_pos = np.concatenate([jac_pos, input_pos])
+        self.input_index = [rc for _, rc in input_entries]
+        self.lever = model.lever.copy()
+        self.input_values = np.concatenate([-self.steps[k][1][rr, cc]
+                                            for k, (rr, cc) in enumerate(self.input_index)])
         self.ui0 = ui(0)
         self.lower = np.zeros(m)
         self.upper = np.zeros(m)
@@ -610,6 +690,18 @@ class _CueingQP:
                           scaling=_OSQP_SCALING,
                           **({'time_limit': time_limit} if time_limit else {}))
         self.jac_values = None
+
+    def set_lever(self, r):
+        """The head's lever arm from the washout point (:meth:`_Model.set_lever`): the input
+        blocks of the dynamics. The terminal cost keeps the lever arm the QP was built with
+        (it is the cost-to-go of bringing the platform home, and hardly depends on it)."""
+        r = np.asarray(r, dtype=float)
+        if np.array_equal(r, self.lever):
+            return
+        self.lever = r.copy()
+        self.input_values = np.concatenate(
+            [-(bu0[rr, cc] + np.einsum('j,jn->n', r, sens[:, rr, cc]))
+             for (_, bu0, _, sens), (rr, cc) in zip(self.parts, self.input_index)])
 
     def fill(self, x0, ref, lin_w, offset, to_centre, u_prev, turn_rates, added=None):
         """Bounds and Jacobian for the start state ``x0``, the reference ``ref`` (N, 6), the
@@ -653,14 +745,15 @@ class _CueingQP:
         w = np.broadcast_to(turn_rates, (n, 2))
         lo[r1:] = (np.minimum(0.0, w) - self.tilt_rate_rp).reshape(-1)
         up[r1:] = (np.maximum(0.0, w) + self.tilt_rate_rp).reshape(-1)
-        self.jac_values = np.concatenate([jac.reshape(-1), jac.reshape(-1)])
+        self.jac_values = np.concatenate([jac.reshape(-1), jac.reshape(-1),
+                                          self.input_values])
         self.q[self.ui0:self.ui0 + 6] = -self.jerk0 * u_prev
 
     def solve(self):
         """``(None, result)`` when solved, else ``(reason, result)``: ``'over_budget'`` or
         ``'solver_failed'``."""
         self.solver.update(q=self.q, l=self.lower, u=self.upper, Ax=self.jac_values,
-                           Ax_idx=self.jac_pos)
+                           Ax_idx=self.ax_pos)
         result = self.solver.solve(raise_error=False)
         status = result.info.status_val
         usable = status in _SOLVED or (
@@ -707,6 +800,7 @@ class MpcCueing:
         self._model = _Model(self.params.gravity_m_s2)
         self._h = horizon_steps_s(mpc)
         self._edges = np.concatenate([[0.0], np.cumsum(self._h)])
+        self._set_offset()
         self._setup()
         self._vestibular_steps = {}    # per sample interval, ns -> ZOH matrices
         self._split_system = split_system(mpc.split_hz) if mpc.split else None
@@ -737,6 +831,7 @@ class MpcCueing:
     def _set_offset(self):
         self._offset, self._to_centre = _pivot(self.params, self._classical.washout_position,
                                                self._classical.platform_centre)
+        self._model.set_lever(self.mpc.head_position_m - self._offset)
 
     def reset(self):
         """Forget the past: the next sample starts at neutral, at rest."""
@@ -772,6 +867,7 @@ class MpcCueing:
         """Solve for the present state; True with the new plan in ``_plan``, False (counted in
         :attr:`fallbacks`) when the solve failed or overran its budget."""
         started = time.perf_counter()
+        self._qp.set_lever(self._model.lever)
         self._qp.fill(x0, ref, x0[0:6], self._offset, self._to_centre, self._u, ref[:, 3:5],
                       self._added)
         status, result = self._qp.solve()
@@ -1057,6 +1153,7 @@ class OptimalCueing:
         ref = _Held(ts, ref_samples).means(edges)
         d, to_centre = _pivot(self.params, self._probe.washout_position,
                               self._probe.platform_centre)
+        self._model.set_lever(self.mpc.head_position_m - d)
         th = self.params.tilt_max_rate_rad_s
         qp = _CueingQP(self._model, np.diff(edges), self.mpc.replace(max_iter=self.MAX_ITER),
                        self.geometry, (th[1], th[0]), eps=self.EPS)

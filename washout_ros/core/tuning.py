@@ -69,8 +69,10 @@ __all__ = ['Variable', 'DEFAULT_BOUNDS', 'TUNABLE', 'variables', 'TuningFitness'
 
 DEG = math.pi / 180.0
 
-#: ROS names of the cueing parameters that can be tuned.
-TUNABLE = tuple(cfg.WASHOUT_PARAMETER_NAMES) + tuple(cfg.MPC_PARAMETER_NAMES)
+#: ROS names of the cueing parameters that can be tuned (not the MPC's head: the cabin's
+#: geometry, not a tuning).
+TUNABLE = tuple(cfg.WASHOUT_PARAMETER_NAMES) + tuple(
+    n for n in cfg.MPC_PARAMETER_NAMES if n != 'mpc.head_position_m')
 
 #: Default bounds per axis of the classical washout's parameters (the box the shipped default
 #: was tuned in, ``bench/tune_default.py``); the tilt rate's upper bound is

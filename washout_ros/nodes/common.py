@@ -565,6 +565,9 @@ _MPC_DOC = {
     'mpc.rate_margin': ('fraction of the actuator rate limit the MPC keeps in reserve', 0.0,
                         0.99),
     'mpc.max_iter': ('OSQP iteration limit per solve', 1, 100000),
+    'mpc.head_position_m': ('the head whose perception the MPC models (the head_position_m of '
+                            'the master occupant): relative to the upper platform centre, '
+                            'platform frame, m', -10.0, 10.0),
 }
 
 
