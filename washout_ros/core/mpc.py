@@ -199,9 +199,10 @@ class MpcParameters:
     with no fallbacks and the limits cutting nothing; then the split per axis, the
     angular-velocity weight, the prediction cutoff and the terminal weight by
     ``bench/tune_mpc.py`` (both cabins), and last the surge and sway split, then the surge
-    and sway weights, the horizon and the decay (``--group weights``), and the persistence of
-    the prediction (left off) by the same bench on a tuning set that also holds a curve and a
-    rough motorway; README, "Model predictive cueing".
+    and sway weights, the horizon and the decay (``--group weights``) by the same bench on a
+    tuning set that also holds a curve and a rough motorway, and with the head model
+    (``head_position_m``) the persistence of the prediction (``--group persistence``; the
+    weights re-searched about their values kept them); README, "Model predictive cueing".
 
     Attributes
     ----------
