@@ -42,7 +42,7 @@ motorway_rough the MPC that knew the future did worse than the one that held the
 (README, *Model predictive cueing*). The vehicle's side needs no term: the classical part
 above the split renders the vehicle's own rotation about the same point, so its lever arm at
 the head is the vehicle's, and the centripetal ``omega x (omega x r)`` is second order. A
-washout position set at runtime (a ramp) updates ``r`` in place (:meth:`_CueingQP.set_lever`).
+washout position set at runtime (a ramp) updates ``r`` in place (:meth:`_CueingQP.fill`).
 
 Cost, over horizon steps of length ``h_k`` (an integral, so the steps may differ):
 ``sum_k h_k (|W_f y_f|^2 + |W_w y_w|^2 + |W_q q|^2 + |W_v qdot|^2 + |W_u u|^2)
@@ -156,6 +156,7 @@ import scipy.sparse as sp
 from washout_ros.core.errors import ConfigError, InputError
 from washout_ros.core.lti import ContinuousSystem, StateSpaceFilter
 from washout_ros.core.platform import leg_lengths, length_jacobian
+from washout_ros.core.transfer import skew
 from washout_ros.core.vestibular import canal_system, otolith_system
 from washout_ros.core.washout import (
     block_intervals,
@@ -399,7 +400,7 @@ def _pivot(params, washout_position, platform_centre):
     d = washout_position - platform_centre if params.pivot_mode == 'washout_point' else \
         np.zeros(3)
     m = np.eye(6)
-    m[0:3, 3:6] = np.array([[0.0, -d[2], d[1]], [d[2], 0.0, -d[0]], [-d[1], d[0], 0.0]])
+    m[0:3, 3:6] = skew(d)
     return d, m
 
 
@@ -488,11 +489,6 @@ def _lag_form(a, b, c):
     return a2, b2, c2
 
 
-def _skew(r):
-    """``[r]_x``: ``_skew(r) @ v == r x v``."""
-    return np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
-
-
 class _Model:
     """The linear model of the module doc: platform double integrators and the vestibular model
     of the error at the head; continuous matrices and their discretisations per step length.
@@ -531,7 +527,7 @@ class _Model:
         self._b_lever = []
         for j in range(3):
             bj = np.zeros((self.nx, 6))
-            bj[_N_PLATFORM:, 3:6] = self.bv[:, 0:3] @ -_skew(np.eye(3)[j])
+            bj[_N_PLATFORM:, 3:6] = self.bv[:, 0:3] @ -skew(np.eye(3)[j])
             self._b_lever.append(bj)
         self.lever = np.zeros(3)
         self._cache = {}
@@ -539,7 +535,7 @@ class _Model:
     def set_lever(self, r):
         """The head's lever arm from the washout point, platform frame, (3,) m."""
         self.lever = np.array(r, dtype=float)
-        self.de[0:3, 3:6] = -_skew(self.lever)
+        self.de[0:3, 3:6] = -skew(self.lever)
 
     def discrete_parts(self, h):
         """``(A, B_u at r = 0, B_r, S)`` of one step of ``h`` seconds, input and reference
@@ -637,7 +633,7 @@ class _CueingQP:
             return rr, cc
 
         # the input blocks hold every entry a lever arm can make nonzero, so that a new one
-        # (set_lever) updates their values in place
+        # (_Model.set_lever) only updates their values (fill follows it)
         input_entries = []
         for k in range(n_steps):
             a, bu, _ = self.steps[k]
@@ -692,11 +688,12 @@ class _CueingQP:
                           **({'time_limit': time_limit} if time_limit else {}))
         self.jac_values = None
 
-    def set_lever(self, r):
-        """The head's lever arm from the washout point (:meth:`_Model.set_lever`): the input
-        blocks of the dynamics. The terminal cost keeps the lever arm the QP was built with
-        (it is the cost-to-go of bringing the platform home, and hardly depends on it)."""
-        r = np.asarray(r, dtype=float)
+    def _follow_lever(self):
+        """The input blocks of the dynamics at the model's present lever arm
+        (:meth:`_Model.set_lever`; a washout position set at runtime). The terminal cost keeps
+        the lever arm the QP was built with (it is the cost-to-go of bringing the platform
+        home, and hardly depends on it)."""
+        r = self.model.lever
         if np.array_equal(r, self.lever):
             return
         self.lever = r.copy()
@@ -713,6 +710,7 @@ class _CueingQP:
         filter's part above the split), which the actuator lengths must make room for."""
         p, nx, g = self.mpc, self.model.nx, self.geometry
         n = self.n_steps
+        self._follow_lever()
         lo, up = self.lower, self.upper
         for k in range(n):
             a, _, br = self.steps[k]
@@ -868,7 +866,6 @@ class MpcCueing:
         """Solve for the present state; True with the new plan in ``_plan``, False (counted in
         :attr:`fallbacks`) when the solve failed or overran its budget."""
         started = time.perf_counter()
-        self._qp.set_lever(self._model.lever)
         self._qp.fill(x0, ref, x0[0:6], self._offset, self._to_centre, self._u, ref[:, 3:5],
                       self._added)
         status, result = self._qp.solve()

@@ -29,8 +29,8 @@ import numpy as np
 from washout_ros.core.errors import ConfigError
 from washout_ros.core.lti import ContinuousSystem
 
-__all__ = ['transfer', 'transfer_matrices', 'derivative_system', 'derivative_blocks', 'cross3',
-           'transfer_scalars']
+__all__ = ['transfer', 'transfer_matrices', 'skew', 'derivative_system', 'derivative_blocks',
+           'cross3', 'transfer_scalars']
 
 
 @numba.njit(cache=True, inline='always')
@@ -84,17 +84,20 @@ def transfer(specific_force, angular_velocity, angular_acceleration, r):
     return out
 
 
+def skew(v):
+    """The cross-product matrix ``[v]_x`` of ``v`` (..., 3), shape (..., 3, 3):
+    ``skew(v) @ u == v x u``."""
+    v = np.asarray(v, dtype=float)
+    z = np.zeros(v.shape[:-1])
+    return np.stack([np.stack([z, -v[..., 2], v[..., 1]], -1),
+                     np.stack([v[..., 2], z, -v[..., 0]], -1),
+                     np.stack([-v[..., 1], v[..., 0], z], -1)], -2)
+
+
 def transfer_matrices(angular_velocity, angular_acceleration):
     """``M(t)`` of shape (N, 3, 3) with ``f_r = f_CG + M r`` for every point ``r``."""
     w = np.asarray(angular_velocity, dtype=float).reshape(-1, 3)
     dw = np.asarray(angular_acceleration, dtype=float).reshape(-1, 3)
-
-    def skew(v):
-        z = np.zeros(v.shape[0])
-        return np.stack([np.stack([z, -v[:, 2], v[:, 1]], -1),
-                         np.stack([v[:, 2], z, -v[:, 0]], -1),
-                         np.stack([-v[:, 1], v[:, 0], z], -1)], -2)
-
     sw = skew(w)
     return skew(dw) + sw @ sw
 
