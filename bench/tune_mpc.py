@@ -78,6 +78,8 @@ PARAMETERS = {
     'horizon_s': ('horizon_s', None), 'decay_s': ('prediction_decay_s', None),
     'persistence_s': ('prediction_persistence_s', None),
     'persistence_share': ('prediction_persistence_share', None),
+    'age_gain_x': ('prediction_age_gain', (0,)), 'age_gain_y': ('prediction_age_gain', (1,)),
+    'age_onset_y': ('prediction_age_onset_s', (1,)),
 }
 
 

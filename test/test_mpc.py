@@ -360,7 +360,8 @@ def test_a_motion_that_has_lasted_is_predicted_to_last_and_one_that_reverses_is_
     # magnitude there (or prediction_persistence_share of it), is held undecayed (module doc,
     # *Prediction*)
     t = np.arange(0.0, 16.0, 0.01)
-    mpc = MpcParameters(prediction_persistence_s=2.5, prediction_persistence_share=1.0)
+    mpc = MpcParameters(prediction_persistence_s=2.5, prediction_persistence_share=1.0,
+                        prediction_age_gain=0.0)
     off = mpc.replace(prediction_persistence_s=0.0)
     h = horizon_steps_s(mpc)
     edges = np.concatenate([[0.0], np.cumsum(h)])
@@ -401,6 +402,60 @@ def test_a_motion_that_has_lasted_is_predicted_to_last_and_one_that_reverses_is_
     # prediction is the decaying one
     f[:, 1] = 2.0 * np.sin(2 * np.pi * 0.4 * t)
     assert_allclose(_references(mpc, f, w, t)[0], _references(off, f, w, t)[0], atol=1e-12)
+
+
+def _hold(edges, tau):
+    """The mean of exp(-t / tau) over each horizon step (the fading prediction)."""
+    return (np.exp(-edges[:-1] / tau) - np.exp(-edges[1:] / tau)) * tau / np.diff(edges)
+
+
+def test_the_fade_of_a_motion_that_keeps_its_sign_lengthens_with_its_age():
+    # with prediction_age_gain the decay's time constant is prediction_decay_s + gain x (how
+    # long the low-passed motion has kept its sign without easing - the onset), per axis
+    # (module doc, *Prediction*). Against the analytic fade: a curve held 12 s, and a launch
+    # that turns into a braking
+    t = np.arange(0.0, 12.0, 0.01)
+    gain, onset = np.array([0.5, 1.0, 0, 0, 0, 0]), np.array([0.0, 2.5, 0, 0, 0, 0])
+    mpc = MpcParameters(prediction_persistence_s=0.0, split_hz=0.0, prediction_age_gain=gain,
+                        prediction_age_onset_s=onset)
+    fixed = mpc.replace(prediction_age_gain=0.0)
+    edges = np.concatenate([[0.0], np.cumsum(horizon_steps_s(mpc))])
+    tau0 = mpc.prediction_decay_s
+
+    # the curve, 1 m/s^2 of sway from the first sample: the low-pass holds it exactly, so the
+    # prediction is the fade alone; fixed until the onset, then ever longer
+    f, w = _rest(t.size)
+    f[:, 1] = 1.0
+    refs, stamps = _references(mpc, f, w, t)
+    for k in np.searchsorted(stamps, [1.0, 2.5, 4.0, 8.0, 11.9]):
+        tau = tau0 + gain[1] * max(0.0, stamps[k] - onset[1])
+        assert_allclose(refs[k][:, 1], _hold(edges, tau), rtol=1e-9, atol=1e-12)
+    assert refs[-1][-1, 1] > 0.8 and _hold(edges, tau0)[-1] < 0.05
+
+    # surge +2 m/s^2 for 3 s, then -4 (a launch, then a braking): the age restarts when the
+    # present surge falls below its low-pass (the launch eases, at 3 s) and is held at 0 until
+    # the low-passed surge has turned, then runs again while the braking holds
+    f[:, 1] = 0.0
+    f[:, 0] = np.where(t < 3.0, 2.0, -4.0)
+    refs, stamps = _references(mpc, f, w, t)
+    refs_fixed = _references(fixed, f, w, t)[0]
+    a = math.exp(-2 * math.pi * mpc.prediction_cutoff_hz * 0.01)
+    lp = np.zeros(t.size)
+    lp[0] = f[0, 0]
+    for k in range(1, t.size):
+        lp[k] = a * lp[k - 1] + (1 - a) * f[k, 0]
+    # the first solves (every control period) to see the surge ease, and its low-pass turn
+    k_ease = np.searchsorted(stamps, 3.0 - 1e-9)
+    k_turn = np.searchsorted(stamps, t[np.argmax(lp < 0.0)] - 1e-9)
+    assert k_turn - k_ease >= 10
+    assert_allclose(refs[k_ease:k_turn + 1], refs_fixed[k_ease:k_turn + 1], atol=1e-12)
+    for k in (k_ease - 1, k_turn + 40, k_turn + 200):
+        i = np.searchsorted(t, stamps[k] - 1e-9)
+        age = stamps[k] - (stamps[k_turn] if k >= k_turn else 0.0)
+        extra = _hold(edges, tau0 + gain[0] * age) - _hold(edges, tau0)
+        assert np.abs(extra * lp[i]).max() > 0.1
+        assert_allclose(refs[k][:, 0] - refs_fixed[k][:, 0], extra * lp[i], rtol=1e-9,
+                        atol=1e-12)
 
 
 def test_the_model_feels_the_head_move_through_its_lever_arm():

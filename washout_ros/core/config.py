@@ -67,6 +67,8 @@ MPC_PARAMETER_NAMES = {
     'mpc.prediction_decay_s': 'prediction_decay_s',
     'mpc.prediction_persistence_s': 'prediction_persistence_s',
     'mpc.prediction_persistence_share': 'prediction_persistence_share',
+    'mpc.prediction_age_gain': 'prediction_age_gain',
+    'mpc.prediction_age_onset_s': 'prediction_age_onset_s',
     'mpc.terminal_weight': 'terminal_weight',
     'mpc.split_hz': 'split_hz',
     'mpc.budget_s': 'budget_s',

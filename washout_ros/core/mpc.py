@@ -85,7 +85,18 @@ corners); a
 lane change or a slalom, whose motion reverses within the window, keeps the decaying
 prediction. The share is the odds that what has lasted lasts the horizon, the prediction
 their expected value: held whole, the tilt built for a launch that then ends takes seconds to
-unwind within the tilt-rate threshold, a false cue the horizon did not foresee. ``'preview'``
+unwind within the tilt-rate threshold, a false cue the horizon did not foresee. With
+``prediction_age_gain`` (per axis) the fade of the rest lengthens with the age of the motion:
+its time constant is ``prediction_decay_s + gain * max(0, age - prediction_age_onset_s)``,
+``age`` how long the low-passed motion on that axis has kept its sign and not begun to ease
+(the present motion at least its low-pass; counted at the solves, and a turn or an easing
+starts it afresh). What has lasted longer is predicted to last longer (the expected remaining
+life grows with the life so far, as for most things that last a random time), what eases is
+predicted to end (with the sign alone, the tilt built for a launch lingered after it: false
+cues on 26 % of launch_brake's time against 13 %), and unlike the persistence it works from
+the start: a braking of two seconds is over before a window of four has seen it. The
+defaults lengthen surge from its start (launches and braking last) and sway after 2.5 s (a
+lane change's or a slalom's sway reverses within that; a curve's lasts). ``'preview'``
 (replay): the bag's own future, averaged over each step.
 
 Frequency split
@@ -203,7 +214,8 @@ class MpcParameters:
     and sway weights, the horizon and the decay (``--group weights``) by the same bench on a
     tuning set that also holds a curve and a rough motorway, and with the head model
     (``head_position_m``) the persistence of the prediction (``--group persistence``; the
-    weights re-searched about their values kept them); README, "Model predictive cueing".
+    weights re-searched about their values kept them), and last the age of the prediction
+    (``--sweep age_gain...``); README, "Model predictive cueing".
 
     Attributes
     ----------
@@ -223,6 +235,11 @@ class MpcParameters:
         without decay, its least magnitude over that window (module doc, *Prediction*), s
         (0: off)
     prediction_persistence_share : the share of that least magnitude held (0-1)
+    prediction_age_gain : (6,) per axis [x, y, z, roll, pitch, yaw], s per s: the decay's time
+        constant lengthens by this much per second the low-passed motion has kept its sign
+        without easing beyond ``prediction_age_onset_s`` (module doc, *Prediction*; 0: a
+        fixed decay)
+    prediction_age_onset_s : (6,) per axis, s
     split_hz : (6,) frequency split per axis [x, y, z, roll, pitch, yaw], Hz: above it the
         classical filter running beside renders the motion, below it the MPC; 0 on every axis:
         the MPC renders everything; module doc, *Frequency split*
@@ -254,6 +271,8 @@ class MpcParameters:
     prediction_decay_s: float = 0.287
     prediction_persistence_s: float = 4.01
     prediction_persistence_share: float = 0.478
+    prediction_age_gain: np.ndarray = _vec(0.5, 1.0, 0.0, 0.0, 0.0, 0.0)
+    prediction_age_onset_s: np.ndarray = _vec(0.0, 2.5, 0.0, 0.0, 0.0, 0.0)
     terminal_weight: float = 1.94
     split_hz: np.ndarray = _vec(1.2, 1.2, 0.062, 0.0373, 0.0373, 0.0848)
     budget_s: float = 0.005
@@ -267,7 +286,7 @@ class MpcParameters:
                     'budget_s', 'length_margin_m', 'rate_margin', 'fine_steps')
     _SIZES = {'weight_specific_force': 3, 'weight_angular_velocity': 3, 'weight_position': 6,
               'weight_velocity': 6, 'weight_acceleration': 6, 'weight_jerk': 6,
-              'split_hz': 6}
+              'split_hz': 6, 'prediction_age_gain': 6, 'prediction_age_onset_s': 6}
 
     def __post_init__(self):
         for f in fields(self):
@@ -772,6 +791,29 @@ class _CueingQP:
         return result.x[:self.ui0].reshape(self.n_steps, -1)
 
 
+class _SignAge:
+    """Per axis, how long the low-passed motion has kept its sign without easing, s: the
+    age restarts where it is 0, turns, or the present motion has fallen below it (module doc,
+    *Prediction*)."""
+
+    def __init__(self):
+        self.age = np.zeros(6)
+        self.sign = np.zeros(6)
+        self.stamp_ns = None
+
+    def update(self, stamp_ns, lowpassed, now):
+        """The ages at ``stamp_ns``, from the low-passed and the present motion, (6,)."""
+        sign = np.sign(lowpassed)
+        dt = 0.0 if self.stamp_ns is None else (stamp_ns - self.stamp_ns) * 1e-9
+        # not easing: the present motion at least its low-pass (to rounding: a motion held
+        # from the first sample is its low-pass)
+        holding = now * sign >= np.abs(lowpassed) * (1.0 - 1e-9)
+        self.age = np.where((sign == self.sign) & (sign != 0.0) & holding, self.age + dt, 0.0)
+        self.sign = sign
+        self.stamp_ns = stamp_ns
+        return self.age
+
+
 class MpcCueing:
     """Streaming and batch model predictive cueing (module doc); the interface of
     :class:`~washout_ros.core.washout.WashoutFilter`, the same output rows.
@@ -842,6 +884,7 @@ class MpcCueing:
         self._last_stamp_ns = None
         self._lp = None
         self._lp_history = collections.deque()     # (stamp ns, low-passed motion) per solve
+        self._age = _SignAge()
         self._last_error = np.zeros(6)
         self._plan = None
         self._plan_start_ns = None
@@ -931,10 +974,16 @@ class MpcCueing:
         wc = 2.0 * math.pi * self.mpc.prediction_cutoff_hz
         # mean of exp(-wc t) over each step
         fade = (np.exp(-wc * edges[:-1]) - np.exp(-wc * edges[1:])) / (wc * h)
-        tau = self.mpc.prediction_decay_s
-        hold = (np.exp(-edges[:-1] / tau) - np.exp(-edges[1:] / tau)) * tau / h if tau > 0 \
-            else np.ones_like(h)
-        return (persistent[None, :] + hold[:, None] * lp[None, :]
+        tau0 = self.mpc.prediction_decay_s
+        if tau0 > 0:
+            age = self._age.update(stamp_ns, self._lp, r_now)
+            lasted = np.maximum(age - self.mpc.prediction_age_onset_s, 0.0)
+            tau = tau0 + self.mpc.prediction_age_gain * lasted
+            e0, e1 = edges[:-1, None], edges[1:, None]
+            hold = (np.exp(-e0 / tau) - np.exp(-e1 / tau)) * tau / h[:, None]
+        else:
+            hold = np.ones((h.size, 6))
+        return (persistent[None, :] + hold * lp[None, :]
                 + fade[:, None] * (r_now - self._lp)[None, :])
 
     def _update_lowpass(self, r_now, dt_s):

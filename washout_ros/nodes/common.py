@@ -553,6 +553,13 @@ _MPC_DOC = {
                                      'window), s (0: off)', 0.0, 100.0),
     'mpc.prediction_persistence_share': ('the share of what has lasted that the prediction '
                                          'holds (the odds it lasts the horizon)', 0.0, 1.0),
+    'mpc.prediction_age_gain': ("per axis [x, y, z, roll, pitch, yaw]: the held motion's "
+                                'decay lengthens by this many seconds per second it has kept '
+                                'its sign without easing beyond prediction_age_onset_s (0: a '
+                                'fixed decay)', 0.0, 100.0),
+    'mpc.prediction_age_onset_s': ('per axis: how long the motion must have kept its sign '
+                                   'without easing before its predicted decay lengthens, s',
+                                   0.0, 100.0),
     'mpc.terminal_weight': ('scale of the terminal cost: the cost-to-go of bringing the '
                             'platform home from where the horizon ends (0: none)', 0.0, 1e3),
     'mpc.split_hz': ('frequency split per axis [x, y, z, roll, pitch, yaw]: the classical '
