@@ -5,11 +5,13 @@ decided its figures in ``bench/cueing_quality.py``: ``--group split`` (the defau
 frequency split per group of axes (``split_hz``: x and y; z; roll and pitch; yaw), the weight
 on the perceived angular-velocity error, the prediction cutoff and the terminal weight;
 ``--group weights`` the weights on the specific-force error, the home pull and the input in
-surge and sway, the horizon and the decay of the held prediction. Every candidate runs the whole
-chain
-(:func:`~washout_ros.core.chain.simulate`, ``method='mpc'``, the live prediction) on the tuning
-set (``fig6``, ``scenarios.REALISTIC`` and, for the two kinds those lack, a curve and a rough
-motorway from the corpus's training seeds, ``cornering_1`` and ``motorway_rough_1``,
+surge and sway, the horizon and the decay of the held prediction; ``--group persistence``
+the persistence of the prediction; ``--group age`` its age (the surge and sway gains and the
+sway onset; the shipped values came from ``--sweep``, README, *What is still building*: this
+objective prices the age's rotation above its specific force). Every candidate runs the whole
+chain (:func:`~washout_ros.core.chain.simulate`, ``method='mpc'``, the live prediction) on
+the tuning set (``fig6``, ``scenarios.REALISTIC`` and, for the two kinds those lack, a curve
+and a rough motorway from the corpus's training seeds, ``cornering_1`` and ``motorway_rough_1``,
 :func:`~washout_ros.core.scenarios.corpus_scenario`; 100 Hz) in the one-occupant and the SPAAG
 cabin; the held-out manoeuvres (``scenarios.HELD_OUT``) are never seen.
 
@@ -63,6 +65,7 @@ GROUPS = {
                 'weight_vel_xy': (0.1, 10.0), 'weight_acc_xy': (0.005, 0.5),
                 'horizon_s': (0.6, 3.0), 'decay_s': (0.1, 3.0)},
     'persistence': {'persistence_s': (1.0, 5.0), 'persistence_share': (0.2, 1.0)},
+    'age': {'age_gain_x': (0.1, 2.0), 'age_gain_y': (0.1, 3.0), 'age_onset_y': (1.0, 4.0)},
 }
 
 
