@@ -77,8 +77,8 @@
       prediction_persistence_s: 4.01       # what kept its sign this long is held, unfaded
       prediction_persistence_share: 0.478  # ... this share of it (0 s: off)
       # per axis x, y, z, roll, pitch, yaw: the fade lengthens by this many s per s the
-      # motion has kept its sign beyond the onset (launches and braking last; a lane change's
-      # sway reverses within 2.5 s, a curve's does not)
+      # motion has kept its sign without easing beyond the onset (launches and braking last;
+      # a lane change's sway reverses within 2.5 s, a curve's does not)
       prediction_age_gain: [0.5, 1.0, 0.0, 0.0, 0.0, 0.0]
       prediction_age_onset_s: [0.0, 2.5, 0.0, 0.0, 0.0, 0.0]
       budget_s: 0.005                      # a live solve past 5 ms falls back (diagnostics)

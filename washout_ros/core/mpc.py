@@ -791,6 +791,12 @@ class _CueingQP:
         return result.x[:self.ui0].reshape(self.n_steps, -1)
 
 
+def _step_means_of_decay(edges, tau):
+    """The mean of ``exp(-t / tau)`` over each horizon step between ``edges`` (N + 1, ...),
+    ``tau`` broadcasting against them: (N, ...)."""
+    return (np.exp(-edges[:-1] / tau) - np.exp(-edges[1:] / tau)) * tau / np.diff(edges, axis=0)
+
+
 class _SignAge:
     """Per axis, how long the low-passed motion has kept its sign without easing, s: the
     age restarts where it is 0, turns, or the present motion has fallen below it (module doc,
@@ -971,16 +977,13 @@ class MpcCueing:
         lp = self._lp - persistent
         edges = self._edges
         h = self._h
-        wc = 2.0 * math.pi * self.mpc.prediction_cutoff_hz
-        # mean of exp(-wc t) over each step
-        fade = (np.exp(-wc * edges[:-1]) - np.exp(-wc * edges[1:])) / (wc * h)
+        fade = _step_means_of_decay(edges, 1.0 / (2.0 * math.pi * self.mpc.prediction_cutoff_hz))
         tau0 = self.mpc.prediction_decay_s
         if tau0 > 0:
             age = self._age.update(stamp_ns, self._lp, r_now)
             lasted = np.maximum(age - self.mpc.prediction_age_onset_s, 0.0)
             tau = tau0 + self.mpc.prediction_age_gain * lasted
-            e0, e1 = edges[:-1, None], edges[1:, None]
-            hold = (np.exp(-e0 / tau) - np.exp(-e1 / tau)) * tau / h[:, None]
+            hold = _step_means_of_decay(edges[:, None], tau)
         else:
             hold = np.ones((h.size, 6))
         return (persistent[None, :] + hold * lp[None, :]
