@@ -421,12 +421,13 @@ def test_soft_limits_pass_each_input_through_l_tanh_u_over_l():
         s.t, f, w).pose, WashoutFilter(base).run(s.t, f, w).pose)
 
 
-@pytest.mark.parametrize('own_parameters', [True, False])
+@pytest.mark.parametrize('own_parameters', ['all', 'none', 'but_rotation'])
 def test_copies_in_one_kernel_are_each_the_filter_alone(own_parameters):
     # The swarm steps P copies of the washout together, each with its own position and
     # per-axis parameters (washout_step); every copy must be exactly the filter with its
     # parameters, run alone (P = 1), whatever the others are. Copies with the same parameters
-    # share their banks' coefficients (lti.bank), which bank_step reads once per block.
+    # share their banks' coefficients (lti.bank), which bank_step reads once per block; copies
+    # with the same rotational channel share one (its state and its step).
     from washout_ros.core.washout import (
         parameter_table,
         washout_banks,
@@ -448,8 +449,11 @@ def test_copies_in_one_kernel_are_each_the_filter_alone(own_parameters):
                            tilt_max_rate_rad_s=rng.uniform(0.02, 0.08, 2),
                            rotation_damping_ratio=rng.uniform(0.6, 1.5, 3),
                            translation_limit=rng.uniform(0.5, 3.0, 3)) for _ in range(3)]
-    if not own_parameters:
+    if own_parameters == 'none':
         params = [params[0]] * 3
+    elif own_parameters == 'but_rotation':
+        params = [p.replace(rotation_damping_ratio=params[0].rotation_damping_ratio)
+                  for p in params]
     positions = rng.uniform(-1.0, 1.0, (3, 3))
     table = {k: np.concatenate([parameter_table(p)[k] for p in params])
              for k in parameter_table(base)}
@@ -457,7 +461,10 @@ def test_copies_in_one_kernel_are_each_the_filter_alone(own_parameters):
     state = washout_initial_state(washout_steady(base, table), copies, f[0], w[0])
     out = np.empty((n, 3, 25))
     banks = washout_banks(base, table, np.array([10_000_000]))
-    assert all(b[0].shape[-1] == (3 if own_parameters else 1) for b in banks[1:])
+    own = {'all': (3, 3, 3), 'none': (1, 1, 1), 'but_rotation': (3, 1, 3)}[own_parameters]
+    assert tuple(b[0].shape[-1] for b in banks[1:]) == own
+    # the rotation's state: one copy where the copies share the channel
+    assert state[4].shape[-1] == own[1] and state[2].shape[-1] == 3
     washout_kernel(banks, np.zeros(n, np.int64), np.full(n, 0.01), f, w, copies, True, state,
                    False, out)
     for i, (p, r) in enumerate(zip(params, positions)):

@@ -393,7 +393,7 @@ def _particles(wb, f, w, index, dt_s, t_s, joints, limits, neutral, hb, heads, h
     n_heads = heads.shape[0]
     h0, lmin, lmax, rmax = limits[0], limits[1], limits[2], limits[3]
     half = 0.5 * (lmax - lmin)
-    wscratch = washout_scratch(n_p)
+    wscratch = washout_scratch(wstate)
     cs = wscratch[-1]
     o = np.empty((n_p, N_OUT))
     # per particle, across samples
@@ -571,19 +571,21 @@ def _chunk_bank(b, c):
 
 
 @numba.njit(cache=True, parallel=True)
-def _swarm(deriv, att, trans, copies, inertial, wstate, f, w, index, dt_s, t_s, joints, limits,
-           neutral, hb, heads, h_ss, vb, oto0, veh_f, veh_w, veh_stats, still_f, thresholds,
-           weights_dt, angular, out):
+def _swarm(deriv, low, rot, trans, copies, inertial, wstate, f, w, index, dt_s, t_s, joints,
+           limits, neutral, hb, heads, h_ss, vb, oto0, veh_f, veh_w, veh_stats, still_f,
+           thresholds, weights_dt, angular, out):
     # One lockstep chunk of particles per thread: every per-particle array has the chunk as
     # its leading axis (WashoutFitness.raw_metrics). Each thread copies its chunk: views of
     # the shared arrays would make the threads contend for their reference counts.
     for c in numba.prange(out.shape[0]):
-        wb = ((_chunk_bank(deriv, c), _chunk_bank(att, c), _chunk_bank(trans, c)),
+        wb = ((_chunk_bank(deriv, c), _chunk_bank(low, c), _chunk_bank(rot, c),
+               _chunk_bank(trans, c)),
               (copies[0][c].copy(), copies[1][c].copy(), copies[2][c].copy(),
                copies[3][c].copy()), inertial,
               (wstate[0][c].copy(), wstate[1][c].copy(), wstate[2][c].copy(),
                wstate[3][c].copy(), wstate[4][c].copy(), wstate[5][c].copy(),
-               wstate[6][c].copy(), wstate[7][c].copy()))
+               wstate[6][c].copy(), wstate[7][c].copy(), wstate[8][c].copy(),
+               wstate[9][c].copy()))
         _particles(wb, f, w, index, dt_s, t_s, joints, limits, neutral, hb, heads, h_ss, vb,
                    oto0, veh_f, veh_w, veh_stats, still_f, thresholds, weights_dt, angular,
                    out[c])
@@ -997,19 +999,20 @@ class WashoutFitness:
         n = X.shape[0]
         p = self.config.washout
         if table is None:
-            # the configured filter: its banks are every row's (lti.bank's shared copies)
+            # the configured filter: its banks are every row's (lti.bank's shared copies); the
+            # derivative and the rotational channel, one for all rows, keep their one state
             table = {k: np.repeat(v, n, axis=0) for k, v in self._base_table.items()}
             banks = tr.banks
-            steady = (self._base_steady[0],) + tuple(np.repeat(a, n, axis=-1)
-                                                     for a in self._base_steady[1:])
+            s_d, s_l, s_r, s_t = self._base_steady
+            steady = (s_d, np.repeat(s_l, n, axis=-1), s_r, np.repeat(s_t, n, axis=-1))
         else:
             banks = washout_banks(p, table, tr.keys, pose_only=True)
             steady = washout_steady(p, table)
         copies = washout_copies(p, table, X, self.common_position_m)
         wstate = washout_initial_state(steady, copies, tr.f[0], tr.w[0])
         # One lockstep chunk of rows per thread, the last padded with copies of its last row;
-        # a bank its rows share (last axis 1) and the derivative's state (states 0-1, one for
-        # all rows) go whole to every chunk.
+        # a bank its rows share (last axis 1) and a bank state with one copy for all rows (the
+        # derivative's, and the rotation's where the rows share it) go whole to every chunk.
         chunks = max(1, min(n, numba.get_num_threads()))
         size = -(-n // chunks)
 
@@ -1022,7 +1025,8 @@ class WashoutFitness:
         _swarm(*(tuple(per_row(a, -1, b[0].shape[-1] == 1) for a in b[:5]) + b[5:]
                  for b in banks),
                tuple(per_row(a, 0) for a in copies), p.gravity_mode == 'reid_nahon',
-               tuple(per_row(a, -1 if i < 6 else 0, i < 2) for i, a in enumerate(wstate)),
+               tuple(per_row(a, -1 if i < 8 else 0, i < 8 and a.shape[-1] == 1)
+                     for i, a in enumerate(wstate)),
                *tr.arrays, out)
         out = out.reshape(chunks * size, -1)[:n]
         raw = {'usage': out[:, 0], 'margins': out[:, 1:13], 'tilt_rate': out[:, 13],

@@ -447,75 +447,88 @@ def rotate_trig(cr, sr, cp, sp, cy, sy, v0, v1, v2):
 
 
 @numba.njit(cache=True)
-def washout_scratch(n_copies):
-    """Scratch of :func:`washout_step` for ``n_copies`` copies; its last entry (P, 6) holds,
-    after a step, the cosines and sines of each copy's commanded roll, pitch and yaw."""
-    return (np.zeros((3, 1)), np.zeros((3, 1)), np.zeros((5, n_copies)),
-            np.zeros((8, n_copies)), np.zeros((3, n_copies)), np.zeros((9, n_copies)),
-            np.zeros((n_copies, 6)))
+def washout_scratch(state):
+    """Scratch of :func:`washout_step` for the copies of ``state``
+    (:func:`washout_initial_state`); its last entry (P, 6) holds, after a step, the cosines and
+    sines of each copy's commanded roll, pitch and yaw."""
+    n_p, n_r = state[8].shape[0], state[4].shape[2]
+    return (np.zeros((3, 1)), np.zeros((3, 1)), np.zeros((2, n_p)), np.zeros((2, n_p)),
+            np.zeros((3, n_r)), np.zeros((6, n_r)), np.zeros((3, n_p)), np.zeros((9, n_p)),
+            np.zeros((n_p, 6)))
 
 
 @numba.njit(cache=True, inline='always')
 def washout_step(banks, j, dt, f, w, k, copies, inertial, state, scratch, propagate, o):
     """The whole washout for one sample of P copies (state updated in place); module doc.
 
-    ``banks``: the derivative, attitude and translation banks (:func:`washout_banks`), ``j``
-    this sample's interval entry, ``dt`` its length (s); ``f[k]``, ``w[k]`` (``f``, ``w``
-    (N, 3)) the vehicle's specific force and angular velocity at the CG (the same for every
-    copy; read by index: a view of an array the threads share would make them contend for
-    its reference count). ``copies``:
+    ``banks``: the derivative, tilt low-pass, rotation and translation banks
+    (:func:`washout_banks`), ``j`` this sample's interval entry, ``dt`` its length (s); ``f[k]``,
+    ``w[k]`` (``f``, ``w`` (N, 3)) the vehicle's specific force and angular velocity at the CG
+    (the same for every copy; read by index: a view of an array the threads share would make
+    them contend for its reference count). ``copies``:
     ``(r, offset, limits, soft)`` (:func:`washout_copies`): per copy the washout position
     (P, 3), its offset from the platform centre (P, 3; zero under ``pivot_mode 'paper'``),
     gravity and the tilt's max angle, rate and acceleration (P, 7; each (pitch, roll)) and the
     soft input limits (P, 6; translation, then rotation; 0 for none). ``inertial``: the
     translational channel takes the specific force in the cabin's attitude (``gravity_mode
-    'reid_nahon'``). ``state``: the three banks' states and previous inputs, tilt [roll,
-    pitch] (P, 2) and its rate (P, 2) (:func:`washout_initial_state`). ``o`` (P, 25) receives
-    per copy: pose (6), pose rate (6), high-passed acceleration (3), specific force at the
-    washout position (3), angular acceleration (3), tilt [roll, pitch] (2) and its rate (2).
-    The copies are innermost in the banks, so a swarm of them vectorises.
+    'reid_nahon'``). ``state``: the four banks' states and previous inputs, tilt [roll,
+    pitch] (P, 2) and its rate (P, 2) (:func:`washout_initial_state`); the rotation bank's
+    state has one copy where every copy's rotational channel is the same (:func:`washout_banks`),
+    and is then stepped once for all. ``o`` (P, 25) receives per copy: pose (6), pose rate (6),
+    high-passed acceleration (3), specific force at the washout position (3), angular
+    acceleration (3), tilt [roll, pitch] (2) and its rate (2). The copies are innermost in the
+    banks, so a swarm of them vectorises.
     """
-    deriv, att, trans = banks
-    x_d, u_d_prev, x_a, u_a_prev, x_t, u_t_prev, tilt, tilt_rate = state
-    u_d, y_d, u_a, y_a, u_t, y_t, cs = scratch
+    deriv, low, rot, trans = banks
+    x_d, u_d_prev, x_l, u_l_prev, x_r, u_r_prev, x_t, u_t_prev, tilt, tilt_rate = state
+    u_d, y_d, u_l, y_l, u_r, y_r, u_t, y_t, cs = scratch
     r, offset, limits, soft = copies
     n_p = r.shape[0]
+    n_r = x_r.shape[2]
     f0, f1, f2 = f[k, 0], f[k, 1], f[k, 2]
     w0, w1, w2 = w[k, 0], w[k, 1], w[k, 2]
     # the angular acceleration, one for all copies
     u_d[0, 0], u_d[1, 0], u_d[2, 0] = w0, w1, w2
     bank_step(deriv, j, u_d, x_d, u_d_prev, propagate, y_d)
     dw0, dw1, dw2 = y_d[0, 0], y_d[1, 0], y_d[2, 0]
+    # the rotational high-pass: its input is the vehicle's angular velocity alone, so copies
+    # whose rotational channel is the same share one (n_r 1)
+    for q in range(n_r):
+        u_r[0, q] = soft_limit(w0, soft[q, 3])
+        u_r[1, q] = soft_limit(w1, soft[q, 4])
+        u_r[2, q] = soft_limit(w2, soft[q, 5])
+    bank_step(rot, j, u_r, x_r, u_r_prev, propagate, y_r)
     for q in range(n_p):
         fw0, fw1, fw2 = transfer_scalars(f0, f1, f2, w0, w1, w2, dw0, dw1, dw2, r[q, 0],
                                          r[q, 1], r[q, 2])
         o[q, 15], o[q, 16], o[q, 17] = fw0, fw1, fw2
-        u_a[0, q] = fw0
-        u_a[1, q] = fw1
-        u_a[2, q] = soft_limit(w0, soft[q, 3])
-        u_a[3, q] = soft_limit(w1, soft[q, 4])
-        u_a[4, q] = soft_limit(w2, soft[q, 5])
-    bank_step(att, j, u_a, x_a, u_a_prev, propagate, y_a)
+        u_l[0, q] = fw0
+        u_l[1, q] = fw1
+    bank_step(low, j, u_l, x_l, u_l_prev, propagate, y_l)
     h = dt if propagate else 0.0
+    # the yaw, which no tilt adds to, and its cosine and sine, once where the copies share it
+    cy, sy = math.cos(y_r[2, 0]), math.sin(y_r[2, 0])
     for q in range(n_p):
         gravity = limits[q, 0]
+        qr = q if n_r > 1 else 0
         # tilt whose gravity component equals the low-passed specific force (module doc)
         roll_t, pitch_t, roll_r, pitch_r = tilt_update(
-            y_a[0, q], y_a[1, q], gravity, limits[q, 1], limits[q, 2], limits[q, 3],
+            y_l[0, q], y_l[1, q], gravity, limits[q, 1], limits[q, 2], limits[q, 3],
             limits[q, 4], limits[q, 5], limits[q, 6], h, tilt[q, 0], tilt[q, 1],
             tilt_rate[q, 0], tilt_rate[q, 1])
         tilt[q, 0], tilt[q, 1], tilt_rate[q, 0], tilt_rate[q, 1] = roll_t, pitch_t, roll_r, pitch_r
-        roll = y_a[2, q] + roll_t
-        pitch = y_a[3, q] + pitch_t
-        yaw = y_a[4, q]
+        roll = y_r[0, qr] + roll_t
+        pitch = y_r[1, qr] + pitch_t
+        yaw = y_r[2, qr]
         o[q, 3], o[q, 4], o[q, 5] = roll, pitch, yaw
-        o[q, 9] = y_a[5, q] + roll_r
-        o[q, 10] = y_a[6, q] + pitch_r
-        o[q, 11] = y_a[7, q]
+        o[q, 9] = y_r[3, qr] + roll_r
+        o[q, 10] = y_r[4, qr] + pitch_r
+        o[q, 11] = y_r[5, qr]
         # the commanded attitude's cosines and sines, for every rotation by it here and after
         cr, sr = math.cos(roll), math.sin(roll)
         cp, sp = math.cos(pitch), math.sin(pitch)
-        cy, sy = math.cos(yaw), math.sin(yaw)
+        if n_r > 1:
+            cy, sy = math.cos(yaw), math.sin(yaw)
         cs[q, 0], cs[q, 1], cs[q, 2], cs[q, 3], cs[q, 4], cs[q, 5] = cr, sr, cp, sp, cy, sy
         if inertial:
             # Reid & Nahon: the specific force in the cabin's attitude, less gravity, so the
@@ -547,7 +560,7 @@ def washout_kernel(banks, index, dt_s, specific_force, angular_velocity, copies,
     """:func:`washout_step` over a block of N samples (``index``: each one's interval entry,
     ``dt_s`` its length); ``out`` (N, P, 25). ``primed`` False: the first sample starts the
     filters (not propagated)."""
-    scratch = washout_scratch(copies[0].shape[0])
+    scratch = washout_scratch(state)
     for k in range(specific_force.shape[0]):
         washout_step(banks, index[k], dt_s[k], specific_force, angular_velocity, k, copies,
                      inertial, state, scratch, primed or k > 0, out[k])
@@ -595,54 +608,69 @@ def parameter_table(params, n_copies=1):
             for name in TABLE_FIELDS}
 
 
+#: The fields of the rotational channel (its high-pass and its soft input limit). Its input is
+#: the vehicle's angular velocity, whatever the washout position: where every copy has the same
+#: values (a swarm that tunes the washout position or the translational channel), the channel
+#: is designed and stepped once for them all (:func:`rotation_copies`).
+ROTATION_FIELDS = ('rotation_scale', 'rotation_cutoff_rad_s', 'rotation_damping_ratio',
+                   'rotation_limit')
+
+
+def rotation_copies(table):
+    """How many copies of the rotational channel a :func:`parameter_table` needs: 1 where every
+    row has the same :data:`ROTATION_FIELDS`, else one per row."""
+    rows = np.column_stack([table[name] for name in ROTATION_FIELDS])
+    return 1 if np.array_equal(rows, np.broadcast_to(rows[:1], rows.shape)) else rows.shape[0]
+
+
 def _block_arrays(params, table):
-    # The continuous blocks of the three banks, copies second: derivative (3 axes), attitude
-    # (tilt low-pass x, y; rotation roll, pitch, yaw) and translation (x, y, z).
+    # The continuous blocks of the four banks, copies second: derivative (3 axes), tilt
+    # low-pass (x, y), rotation (roll, pitch, yaw; rotation_copies(table) copies) and
+    # translation (x, y, z).
     t = table
+    n_r = rotation_copies(t)
     # one derivative for every copy: its corner is a shared scalar
     deriv = derivative_blocks(np.full((3, 1), params.angular_acceleration_cutoff_hz))
-    lp = _lowpass_block(t['tilt_scale'].T, t['tilt_cutoff_rad_s'].T, t['tilt_damping_ratio'].T)
-    rot = _rotation_block(t['rotation_scale'].T, t['rotation_cutoff_rad_s'].T,
-                          t['rotation_damping_ratio'].T)
-    # the low-pass has one output: pad it to the rotation's two
-    lp_c = np.concatenate([lp[2], np.zeros_like(lp[2])], axis=-2)
-    lp_d = np.concatenate([lp[3], np.zeros_like(lp[3])], axis=-1)
-    att = (np.concatenate([lp[0], rot[0]]), np.concatenate([lp[1], rot[1]]),
-           np.concatenate([lp_c, rot[2]]), np.concatenate([lp_d, rot[3]]))
+    low = _lowpass_block(t['tilt_scale'].T, t['tilt_cutoff_rad_s'].T, t['tilt_damping_ratio'].T)
+    rot = _rotation_block(t['rotation_scale'][:n_r].T, t['rotation_cutoff_rad_s'][:n_r].T,
+                          t['rotation_damping_ratio'][:n_r].T)
     trans = _translation_block(t['translation_scale'].T, t['translation_cutoff_rad_s'].T,
                                t['translation_damping_ratio'].T, t['translation_break_rad_s'].T)
-    return deriv, att, trans
+    return deriv, low, rot, trans
 
 
 # Input row of each block and output rows of its outputs (-1: none), per bank: the derivative
-# per axis; the attitude's low-passed specific force x, y (outputs 0, 1) and the rotation's
-# angles (2-4) and rates (5-7); the translation's displacement, velocity, acceleration.
-# ``pose_only``: the outputs the pose needs (the rotation's rates, the translation's velocity
-# and acceleration left out).
+# per axis; the tilt low-passed specific force x, y; the rotation's angles (0-2) and rates
+# (3-5); the translation's displacement, velocity, acceleration. ``pose_only``: the outputs the
+# pose needs (the rotation's rates, the translation's velocity and acceleration left out).
 _BANK_WIRING = {False: (([0, 1, 2], [[0], [1], [2]]),
-                        ([0, 1, 2, 3, 4], [[0, -1], [1, -1], [2, 5], [3, 6], [4, 7]]),
+                        ([0, 1], [[0], [1]]),
+                        ([0, 1, 2], [[0, 3], [1, 4], [2, 5]]),
                         ([0, 1, 2], [[0, 3, 6], [1, 4, 7], [2, 5, 8]])),
                 True: (([0, 1, 2], [[0], [1], [2]]),
-                       ([0, 1, 2, 3, 4], [[0, -1], [1, -1], [2, -1], [3, -1], [4, -1]]),
+                       ([0, 1], [[0], [1]]),
+                       ([0, 1, 2], [[0, -1], [1, -1], [2, -1]]),
                        ([0, 1, 2], [[0, -1, -1], [1, -1, -1], [2, -1, -1]]))}
 
 
 def washout_banks(params, table, dt_ns, pose_only=False):
     """The washout's design for P copies and K intervals: its derivative (one for all copies:
-    its corner is shared), attitude and translation banks (:func:`~washout_ros.core.lti.bank`),
-    from the shared scalars of ``params`` and each copy's :func:`parameter_table` row. The
-    same matrices as :func:`attitude_system` and :func:`translation_system` discretised (to
-    rounding). ``pose_only``: the banks compute what the pose needs, and :func:`washout_step`
-    leaves the pose rate and the acceleration at zero (they still carry the tilt's rate and
-    the centre's shift): the optimiser's swarm, which needs the pose alone."""
+    its corner is shared), tilt low-pass, rotation (:func:`rotation_copies` copies) and
+    translation banks (:func:`~washout_ros.core.lti.bank`), from the shared scalars of
+    ``params`` and each copy's :func:`parameter_table` row. The same matrices as
+    :func:`attitude_system` and :func:`translation_system` discretised (to rounding).
+    ``pose_only``: the banks compute what the pose needs, and :func:`washout_step` leaves the
+    pose rate and the acceleration at zero (they still carry the tilt's rate and the centre's
+    shift): the optimiser's swarm, which needs the pose alone."""
     blocks = _block_arrays(params, table)
-    methods = ('tustin', 'foh', 'foh')
+    methods = ('tustin', 'foh', 'foh', 'foh')
     return tuple(bank(*blk, ins, outs, dt_ns, m)
                  for blk, (ins, outs), m in zip(blocks, _BANK_WIRING[bool(pose_only)], methods))
 
 
 def washout_steady(params, table):
-    """Steady state per unit input of every block of the three banks, (G, nb, P) each."""
+    """Steady state per unit input of every block of the four banks, (G, nb, P) each (the
+    rotation's with :func:`rotation_copies` copies)."""
     return tuple(bank_steady(blk[0], blk[1]) for blk in _block_arrays(params, table))
 
 
@@ -682,20 +710,20 @@ def washout_initial_state(steady, copies, specific_force0, angular_velocity0):
     n_p = r.shape[0]
     f0 = np.asarray(specific_force0, dtype=float)
     w0 = np.asarray(angular_velocity0, dtype=float)
-    s_d, s_a, s_t = steady
+    s_d, s_l, s_r, s_t = steady
+    n_r = s_r.shape[-1]
     fw = f0 + np.cross(w0, np.cross(w0, r))
     trans_in = _soft_limits(np.ascontiguousarray(fw - limits[:, :1] * [0.0, 0.0, 1.0]),
                             np.ascontiguousarray(soft[:, :3]))
-    rate_in = settled_rates(_soft_limits(np.repeat(w0[None], n_p, axis=0),
-                                         np.ascontiguousarray(soft[:, 3:])))
-    att_in = np.column_stack([fw[:, :2], rate_in])
+    rate_in = settled_rates(_soft_limits(np.repeat(w0[None], n_r, axis=0),
+                                         np.ascontiguousarray(soft[:n_r, 3:])))
     x_d = s_d * w0[:, None, None]       # one derivative for all copies
-    x_a = s_a * att_in.T[:, None, :]
-    x_a[:2] = 0.0   # the two tilt low-pass blocks come first
+    x_r = s_r * rate_in.T[:, None, :]
     x_t = s_t * trans_in.T[:, None, :]
-    return (np.ascontiguousarray(x_d), np.zeros((3, 1)), np.ascontiguousarray(x_a),
-            np.zeros((5, n_p)), np.ascontiguousarray(x_t), np.zeros((3, n_p)),
-            np.zeros((n_p, 2)), np.zeros((n_p, 2)))
+    # the tilt low-pass at rest
+    return (np.ascontiguousarray(x_d), np.zeros((3, 1)), np.zeros_like(s_l), np.zeros((2, n_p)),
+            np.ascontiguousarray(x_r), np.zeros((3, n_r)), np.ascontiguousarray(x_t),
+            np.zeros((3, n_p)), np.zeros((n_p, 2)), np.zeros((n_p, 2)))
 
 
 @dataclass(frozen=True)
@@ -893,7 +921,7 @@ class WashoutFilter:
             self._memo.popitem(last=False)
         if len(per) == 1:
             return per[0]
-        return tuple(bank_concat([pk[i] for pk in per]) for i in range(3))
+        return tuple(bank_concat([pk[i] for pk in per]) for i in range(len(per[0])))
 
     def set_params(self, params):
         """New filter parameters; the state restarts from the current input (see reset)."""
