@@ -396,6 +396,20 @@ def test_modes_are_checked():
         WashoutParameters(pivot_mode='centre')
 
 
+def test_soft_limit_is_l_tanh_u_over_l_to_a_few_ulp():
+    # soft_limit inlines glibc's tanh formula; against numpy's tanh over the whole range,
+    # from subnormal inputs to saturation, both signs, and limit 0 (none)
+    from washout_ros.core.washout import soft_limit
+
+    mags = np.concatenate([np.geomspace(1e-300, 1e3, 4000), [0.0, 0.25, 0.5, 1.0, 19.0, 40.0]])
+    for limit in (0.02, 0.3579, 5.943):
+        for u in np.concatenate([mags, -mags]) * limit:
+            got, want = soft_limit(u, limit), limit * np.tanh(u / limit)
+            assert abs(got - want) <= 4.0 * np.spacing(abs(want)), (u, limit, got, want)
+            assert abs(got) <= limit
+    assert soft_limit(-3.5, 0.0) == -3.5
+
+
 def test_soft_limits_pass_each_input_through_l_tanh_u_over_l():
     # at the CG and in the paper's gravity form the translational channel sees f itself, so a
     # limited filter on f equals the unlimited filter on the limited input, exactly

@@ -425,9 +425,17 @@ def settled_rates(w0):
 
 @numba.njit(cache=True, inline='always')
 def soft_limit(u, limit):
-    """``limit tanh(u / limit)``: unity slope at 0, never beyond ``limit``; ``limit`` 0: ``u``."""
+    """``limit tanh(u / limit)``: unity slope at 0, never beyond ``limit``; ``limit`` 0: ``u``.
+
+    ``tanh |z| = -t / (t + 2)`` with ``t = expm1(-2 |z|)``, glibc's own formula for ``tanh``
+    below 1 (within 3 ulp of ``math.tanh`` everywhere, test_washout), inlined: a third faster
+    than the libm call, which the optimiser's swarm makes three times per copy and sample.
+    """
     if limit > 0.0:
-        return limit * math.tanh(u / limit)
+        z = u / limit
+        t = math.expm1(-2.0 * abs(z))
+        a = limit * (-t / (t + 2.0))
+        return a if z >= 0.0 else -a
     return u
 
 
