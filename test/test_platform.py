@@ -261,7 +261,9 @@ def _check_output(g, out, dt):
     assert_allclose(lengths, _independent_lengths(g, out.pose), rtol=1e-13)
     prev = np.vstack([g.neutral_lengths_m, lengths[:-1]])
     valid = out.report[:, INVALID_INPUT] == 0
-    assert_array_equal(rates[valid], ((lengths - prev) / dt[:, None])[valid])
+    # the reported rate is the change over the interval (times 1/dt: to 2 ulp of the quotient)
+    want = ((lengths - prev) / dt[:, None])[valid]
+    assert np.all(np.abs(rates[valid] - want) <= 2.0 * np.spacing(np.abs(want)))
     assert np.all((out.report >= 0) & (out.report <= 1))
 
 

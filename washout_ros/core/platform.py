@@ -426,8 +426,9 @@ def limit_passes(lengths, state, dt, lmin, lmax, rmax, out):
     rates go to ``out[12:18]`` (the row's rates, kept by :func:`limit_accept`)."""
     # The rate tested is the rate reported, so the bound holds bit-exactly.
     ok = True
+    inv_dt = 1.0 / dt
     for i in range(6):
-        rate = (lengths[i] - state[6 + i]) / dt
+        rate = (lengths[i] - state[6 + i]) * inv_dt
         out[12 + i] = rate
         ok = ok and lmin <= lengths[i] <= lmax and abs(rate) <= rmax
     return ok

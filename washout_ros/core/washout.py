@@ -406,11 +406,12 @@ def tilt_update(lp_x, lp_y, gravity, max_pitch, max_roll, rate_pitch, rate_roll,
     roll_rate = _braked_rate(roll_target - roll, roll_rate, rate_roll, acc_roll, h)
     pitch_rate = _braked_rate(pitch_target - pitch, pitch_rate, rate_pitch, acc_pitch, h)
     # never past the angle limit, even after a long interval (a stamp gap) left a rate behind
+    inv_h = 1.0 / h
     moved = min(max(roll + roll_rate * h, -max_roll), max_roll)
-    roll_rate = (moved - roll) / h
+    roll_rate = (moved - roll) * inv_h
     roll = moved
     moved = min(max(pitch + pitch_rate * h, -max_pitch), max_pitch)
-    pitch_rate = (moved - pitch) / h
+    pitch_rate = (moved - pitch) * inv_h
     return roll, moved, roll_rate, pitch_rate
 
 
