@@ -325,7 +325,7 @@ def bank_step(b, j, u, xs, ups, propagate, y):
     1-3 outputs) with the copies innermost, so that it vectorises over them. Coefficients with
     a last axis of 1 are every copy's (a bank whose copies share them, :func:`bank`).
     """
-    if b[0].shape[4] == 1 and u.shape[1] > 1:
+    if b[0].shape[4] == 1:
         _bank_step_shared(b, j, u, xs, ups, propagate, y)
         return
     phi, p, q, c, d, inputs, outputs = b
