@@ -565,30 +565,41 @@ def _particles(wb, f, w, index, dt_s, t_s, joints, limits, neutral, hb, heads, h
 
 
 @numba.njit(cache=True, inline='always')
-def _chunk_bank(b, c):
-    return (b[0][c].copy(), b[1][c].copy(), b[2][c].copy(), b[3][c].copy(), b[4][c].copy(),
-            b[5].copy(), b[6].copy())
+def _chunk(a, lo, hi):
+    # rows lo:hi of an array whose last axis is the rows, copied; whole where the rows share
+    # one (last axis 1)
+    return a.copy() if a.shape[-1] == 1 else a[..., lo:hi].copy()
+
+
+@numba.njit(cache=True, inline='always')
+def _chunk_bank(b, lo, hi):
+    return (_chunk(b[0], lo, hi), _chunk(b[1], lo, hi), _chunk(b[2], lo, hi),
+            _chunk(b[3], lo, hi), _chunk(b[4], lo, hi), b[5].copy(), b[6].copy())
 
 
 @numba.njit(cache=True, parallel=True)
 def _swarm(deriv, low, rot, trans, copies, inertial, wstate, f, w, index, dt_s, t_s, joints,
            limits, neutral, hb, heads, h_ss, vb, oto0, veh_f, veh_w, veh_stats, still_f,
-           thresholds, weights_dt, angular, out):
-    # One lockstep chunk of particles per thread: every per-particle array has the chunk as
-    # its leading axis (WashoutFitness.raw_metrics). Each thread copies its chunk: views of
-    # the shared arrays would make the threads contend for their reference counts.
-    for c in numba.prange(out.shape[0]):
-        wb = ((_chunk_bank(deriv, c), _chunk_bank(low, c), _chunk_bank(rot, c),
-               _chunk_bank(trans, c)),
-              (copies[0][c].copy(), copies[1][c].copy(), copies[2][c].copy(),
-               copies[3][c].copy()), inertial,
-              (wstate[0][c].copy(), wstate[1][c].copy(), wstate[2][c].copy(),
-               wstate[3][c].copy(), wstate[4][c].copy(), wstate[5][c].copy(),
-               wstate[6][c].copy(), wstate[7][c].copy(), wstate[8][c].copy(),
-               wstate[9][c].copy()))
+           thresholds, weights_dt, angular, chunks, out):
+    # ``chunks`` lockstep chunks of rows, one per thread (rows lo:hi of ``out``, the washout's
+    # banks, copies and state as WashoutFitness.raw_metrics gives them for all rows). Each
+    # thread copies its chunk: views of the shared arrays would make the threads contend for
+    # their reference counts.
+    n = out.shape[0]
+    for c in numba.prange(chunks):
+        lo, hi = c * n // chunks, (c + 1) * n // chunks
+        wb = ((_chunk_bank(deriv, lo, hi), _chunk_bank(low, lo, hi), _chunk_bank(rot, lo, hi),
+               _chunk_bank(trans, lo, hi)),
+              (copies[0][lo:hi].copy(), copies[1][lo:hi].copy(), copies[2][lo:hi].copy(),
+               copies[3][lo:hi].copy()), inertial,
+              (_chunk(wstate[0], lo, hi), _chunk(wstate[1], lo, hi), _chunk(wstate[2], lo, hi),
+               _chunk(wstate[3], lo, hi), _chunk(wstate[4], lo, hi), _chunk(wstate[5], lo, hi),
+               _chunk(wstate[6], lo, hi), _chunk(wstate[7], lo, hi), wstate[8][lo:hi].copy(),
+               wstate[9][lo:hi].copy()))
+        o = np.empty((hi - lo, out.shape[1]))
         _particles(wb, f, w, index, dt_s, t_s, joints, limits, neutral, hb, heads, h_ss, vb,
-                   oto0, veh_f, veh_w, veh_stats, still_f, thresholds, weights_dt, angular,
-                   out[c])
+                   oto0, veh_f, veh_w, veh_stats, still_f, thresholds, weights_dt, angular, o)
+        out[lo:hi] = o
 
 
 # ---------------------------------------------------------------------------------------------
@@ -670,20 +681,6 @@ def _block_stacks(system, cache, dt_ns, outputs=None):
 def _steady_map(system):
     """Matrix ``S`` with ``steady_state(u) = S u`` (``-A^-1 B``)."""
     return np.linalg.solve(system.A, -system.B)
-
-
-def _split(a, chunks, size, axis):
-    """``a``'s particles (along its first or last ``axis``, 0 or -1) in ``chunks`` contiguous
-    chunks of ``size``, the chunk a new leading axis; the last chunk is padded with copies of
-    the last particle."""
-    a = np.asarray(a)
-    pad = chunks * size - a.shape[axis]
-    if pad:
-        last = a[-1:] if axis == 0 else a[..., -1:]
-        a = np.concatenate([a, np.repeat(last, pad, axis=axis)], axis=axis)
-    if axis == 0:
-        return np.ascontiguousarray(a.reshape((chunks, size) + a.shape[1:]))
-    return np.ascontiguousarray(np.moveaxis(a.reshape(a.shape[:-1] + (chunks, size)), -2, 0))
 
 
 @dataclass
@@ -897,6 +894,7 @@ class WashoutFitness:
         # the washout's own design at the configured parameters (WashoutFilter._build's)
         self._base_table = parameter_table(p)
         self._base_steady = washout_steady(p, self._base_table)
+        self._rows = {}
         self._heads = np.ascontiguousarray([c.occupant(nm).head_position_m
                                             for nm in self.names])
         self._head_system = simulator_head_motion_system(len(self.names),
@@ -980,6 +978,19 @@ class WashoutFitness:
             raise InputError('washout positions must be finite')
         return np.ascontiguousarray(X), single
 
+    def _configured(self, n):
+        """``(table, steady)`` of ``n`` rows of the configured filter (kept per ``n``: the
+        swarm's size changes seldom)."""
+        got = self._rows.get(n)
+        if got is None:
+            if len(self._rows) > 16:
+                self._rows.clear()
+            s_d, s_l, s_r, s_t = self._base_steady
+            got = ({k: np.repeat(v, n, axis=0) for k, v in self._base_table.items()},
+                   (s_d, np.repeat(s_l, n, axis=-1), s_r, np.repeat(s_t, n, axis=-1)))
+            self._rows[n] = got
+        return got
+
     def raw_metrics(self, X, trajectory=0, table=None):
         """Raw metrics of positions ``X`` (n, 3) on one trajectory (see :func:`combine`), and
         each row's ``tilt_rate`` (rad/s, :func:`~washout_ros.core.tuning.tilt_rate`) and
@@ -1001,34 +1012,18 @@ class WashoutFitness:
         if table is None:
             # the configured filter: its banks are every row's (lti.bank's shared copies); the
             # derivative and the rotational channel, one for all rows, keep their one state
-            table = {k: np.repeat(v, n, axis=0) for k, v in self._base_table.items()}
+            table, steady = self._configured(n)
             banks = tr.banks
-            s_d, s_l, s_r, s_t = self._base_steady
-            steady = (s_d, np.repeat(s_l, n, axis=-1), s_r, np.repeat(s_t, n, axis=-1))
         else:
             banks = washout_banks(p, table, tr.keys, pose_only=True)
             steady = washout_steady(p, table)
         copies = washout_copies(p, table, X, self.common_position_m)
         wstate = washout_initial_state(steady, copies, tr.f[0], tr.w[0])
-        # One lockstep chunk of rows per thread, the last padded with copies of its last row;
-        # a bank its rows share (last axis 1) and a bank state with one copy for all rows (the
-        # derivative's, and the rotation's where the rows share it) go whole to every chunk.
-        chunks = max(1, min(n, numba.get_num_threads()))
-        size = -(-n // chunks)
-
-        def per_row(a, axis, shared=False):
-            if shared:
-                return np.ascontiguousarray(np.repeat(np.asarray(a)[None], chunks, axis=0))
-            return _split(a, chunks, size, axis)
-
-        out = np.empty((chunks, size, _N_FIXED + _N_HEAD * len(self.names)))
-        _swarm(*(tuple(per_row(a, -1, b[0].shape[-1] == 1) for a in b[:5]) + b[5:]
-                 for b in banks),
-               tuple(per_row(a, 0) for a in copies), p.gravity_mode == 'reid_nahon',
-               tuple(per_row(a, -1 if i < 8 else 0, i < 8 and a.shape[-1] == 1)
-                     for i, a in enumerate(wstate)),
-               *tr.arrays, out)
-        out = out.reshape(chunks * size, -1)[:n]
+        out = np.empty((n, _N_FIXED + _N_HEAD * len(self.names)))
+        # one chunk of rows per thread (numba.get_num_threads in the kernel would keep it from
+        # numba's cache)
+        _swarm(*banks, copies, p.gravity_mode == 'reid_nahon', wstate, *tr.arrays,
+               max(1, min(n, numba.get_num_threads())), out)
         raw = {'usage': out[:, 0], 'margins': out[:, 1:13], 'tilt_rate': out[:, 13],
                'limited_share': out[:, 14]}
         for h, nm in enumerate(self.names):

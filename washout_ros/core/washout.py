@@ -707,6 +707,20 @@ def _soft_limits(u, limit):
     return out
 
 
+@numba.njit(cache=True)
+def _initial_translation_input(f0, w0, r, limits, soft):
+    # each copy's first translational input: eq. 5 at its washout position with no angular
+    # acceleration, less gravity, soft-limited (P, 3)
+    out = np.empty((r.shape[0], 3))
+    for q in range(r.shape[0]):
+        a0, a1, a2 = transfer_scalars(f0[0], f0[1], f0[2], w0[0], w0[1], w0[2], 0.0, 0.0, 0.0,
+                                      r[q, 0], r[q, 1], r[q, 2])
+        out[q, 0] = soft_limit(a0, soft[q, 0])
+        out[q, 1] = soft_limit(a1, soft[q, 1])
+        out[q, 2] = soft_limit(a2 - limits[q, 0], soft[q, 2])
+    return out
+
+
 def washout_initial_state(steady, copies, specific_force0, angular_velocity0):
     """State of P copies before their first sample (module doc, *Initial state*).
 
@@ -721,9 +735,7 @@ def washout_initial_state(steady, copies, specific_force0, angular_velocity0):
     w0 = np.asarray(angular_velocity0, dtype=float)
     s_d, s_l, s_r, s_t = steady
     n_r = s_r.shape[-1]
-    fw = f0 + np.cross(w0, np.cross(w0, r))
-    trans_in = _soft_limits(np.ascontiguousarray(fw - limits[:, :1] * [0.0, 0.0, 1.0]),
-                            np.ascontiguousarray(soft[:, :3]))
+    trans_in = _initial_translation_input(f0, w0, r, limits, soft)
     rate_in = settled_rates(_soft_limits(np.repeat(w0[None], n_r, axis=0),
                                          np.ascontiguousarray(soft[:n_r, 3:])))
     x_d = s_d * w0[:, None, None]       # one derivative for all copies
