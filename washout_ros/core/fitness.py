@@ -86,9 +86,10 @@ nothing and are left out.
 
 Measured by ``bench/fitness_throughput.py`` against the landed code of the previous version,
 which precomputed the washout's linear responses in ``r_w`` and re-coded its non-linear steps
-here: the position-only fitness runs 8-15 % slower (the attitude channel now runs per particle
-instead of three multiply-adds per output), and the co-tuning of the filter 30 times faster
-than one ``simulate()`` per candidate, which it needed before (README, *Speed*).
+here: the position-only fitness runs about 6 % slower (each particle costs the same; a call
+costs 0.7 ms more, the channels this one runs per sample instead of reading a table among it),
+and the co-tuning of the filter 30 times faster than one ``simulate()`` per candidate, which it
+needed before (README, *Speed*).
 """
 
 from dataclasses import dataclass, field, fields, replace
