@@ -708,16 +708,14 @@ def _soft_limits(u, limit):
 
 
 @numba.njit(cache=True)
-def _initial_translation_input(f0, w0, r, limits, soft):
-    # each copy's first translational input: eq. 5 at its washout position with no angular
-    # acceleration, less gravity, soft-limited (P, 3)
+def _initial_translation_input(f0, w0, r, limits):
+    # each copy's first translational input before its soft limits: eq. 5 at its washout
+    # position with no angular acceleration, less gravity (P, 3)
     out = np.empty((r.shape[0], 3))
     for q in range(r.shape[0]):
-        a0, a1, a2 = transfer_scalars(f0[0], f0[1], f0[2], w0[0], w0[1], w0[2], 0.0, 0.0, 0.0,
-                                      r[q, 0], r[q, 1], r[q, 2])
-        out[q, 0] = soft_limit(a0, soft[q, 0])
-        out[q, 1] = soft_limit(a1, soft[q, 1])
-        out[q, 2] = soft_limit(a2 - limits[q, 0], soft[q, 2])
+        out[q, 0], out[q, 1], out[q, 2] = transfer_scalars(
+            f0[0], f0[1], f0[2], w0[0], w0[1], w0[2], 0.0, 0.0, 0.0, r[q, 0], r[q, 1], r[q, 2])
+        out[q, 2] -= limits[q, 0]
     return out
 
 
@@ -735,7 +733,8 @@ def washout_initial_state(steady, copies, specific_force0, angular_velocity0):
     w0 = np.asarray(angular_velocity0, dtype=float)
     s_d, s_l, s_r, s_t = steady
     n_r = s_r.shape[-1]
-    trans_in = _initial_translation_input(f0, w0, r, limits, soft)
+    trans_in = _soft_limits(_initial_translation_input(f0, w0, r, limits),
+                            np.ascontiguousarray(soft[:, :3]))
     rate_in = settled_rates(_soft_limits(np.repeat(w0[None], n_r, axis=0),
                                          np.ascontiguousarray(soft[:n_r, 3:])))
     x_d = s_d * w0[:, None, None]       # one derivative for all copies
