@@ -569,7 +569,18 @@ def washout_kernel(banks, index, dt_s, specific_force, angular_velocity, copies,
     """:func:`washout_step` over a block of N samples (``index``: each one's interval entry,
     ``dt_s`` its length); ``out`` (N, P, 25). ``primed`` False: the first sample starts the
     filters (not propagated)."""
-    scratch = washout_scratch(state)
+    _washout_samples(banks, index, dt_s, specific_force, angular_velocity, copies, inertial,
+                     state, washout_scratch(state), primed, out)
+
+
+# _nrt=False (numba's option for code that allocates nothing, numba.extending): no reference
+# counts in the loop. washout_step unpacks some 80 arrays from its tuples every sample, and
+# counting them (an atomic increment and decrement each) cost a third of the washout of one
+# copy: WashoutFilter.run on 20 s at 100 Hz took 1.28-1.43 ms with them, 0.83-0.96 without,
+# bit for bit the same (README, *Speed*).
+@numba.njit(cache=True, _nrt=False)
+def _washout_samples(banks, index, dt_s, specific_force, angular_velocity, copies, inertial,
+                     state, scratch, primed, out):
     for k in range(specific_force.shape[0]):
         washout_step(banks, index[k], dt_s[k], specific_force, angular_velocity, k, copies,
                      inertial, state, scratch, primed or k > 0, out[k])
