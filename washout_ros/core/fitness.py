@@ -87,9 +87,10 @@ nothing and are left out.
 Measured by ``bench/fitness_throughput.py`` against the landed code of the previous version,
 which precomputed the washout's linear responses in ``r_w`` and re-coded its non-linear steps
 here: the position-only fitness runs 5-10 % slower (each particle costs the same; a call
-costs 0.7 ms more, the channels this one runs per sample instead of reading a table among it),
-and the co-tuning of the filter 30 times faster than one ``simulate()`` per candidate, which it
-needed before (README, *Speed*).
+costs 0.6-0.7 ms more: the channels this one runs per sample instead of reading them off a
+table, and the reference counts of the arrays each sample unpacks), and the co-tuning of the
+filter 30 times faster than one ``simulate()`` per candidate, which it needed before (README,
+*Speed*).
 """
 
 from dataclasses import dataclass, field, fields, replace
