@@ -39,11 +39,13 @@ delay keeps ``max_lag`` samples of history).
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 import scipy.signal
 
 __all__ = ['FidelityAccumulator', 'Fidelity', 'actuator_usage', 'PERCEPTION_THRESHOLDS',
-           'still_perception', 'describe', 'warnings_for', 'LIMITED_SHARE_WARNING']
+           'still_perception', 'describe', 'warnings_for', 'LIMITED_SHARE_WARNING',
+           'false_cue', 'false_cue_compiled']
 
 #: A summary warns when the limits cut more than this share of the samples: the cueing, not the
 #: limiter, should manage the workspace.
@@ -52,6 +54,20 @@ LIMITED_SHARE_WARNING = 0.05
 #: Default perception thresholds of the six columns (module doc): m/s^2, then rad/s.
 PERCEPTION_THRESHOLDS = np.array([0.17, 0.17, 0.28, np.radians(3.0), np.radians(3.6),
                                   np.radians(2.6)])
+
+
+def false_cue(dev_vehicle, dev_simulator, threshold):
+    """The false-cue test of the module doc, elementwise: the simulator's perceived deviation
+    from standing still is above ``threshold`` and has the wrong sign or exceeds the vehicle's
+    by more than ``threshold``. Arrays here (:class:`FidelityAccumulator`), scalars in the
+    swarm kernel (:data:`false_cue_compiled`, this function compiled): one test for both."""
+    mag = np.abs(dev_simulator)
+    return (mag > threshold) & ((dev_vehicle * dev_simulator < 0.0)
+                                | (mag > np.abs(dev_vehicle) + threshold))
+
+
+#: :func:`false_cue` compiled, for the scalars of compiled code.
+false_cue_compiled = numba.njit(cache=True, inline='always')(false_cue)
 
 
 def still_perception(gravity_m_s2):
@@ -244,9 +260,7 @@ class FidelityAccumulator:
         dev_b = b - still
         self._sq += dt @ (a - b) ** 2
         self._sq_still += dt @ dev_a ** 2
-        thr = self.thresholds
-        mag_b = np.abs(dev_b)
-        false = (mag_b > thr) & ((dev_a * dev_b < 0.0) | (mag_b > np.abs(dev_a) + thr))
+        false = false_cue(dev_a, dev_b, self.thresholds)
         self._false += dt @ false
         self._false_any += [dt @ false[:, :3].any(axis=1), dt @ false[:, 3:].any(axis=1)]
         a = a - self._shift[0]

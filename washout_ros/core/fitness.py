@@ -102,7 +102,7 @@ import numpy as np
 from washout_ros.core import config as cfg
 from washout_ros.core.chain import simulate
 from washout_ros.core.errors import ConfigError, InputError
-from washout_ros.core.fidelity import PERCEPTION_THRESHOLDS
+from washout_ros.core.fidelity import false_cue_compiled, PERCEPTION_THRESHOLDS
 from washout_ros.core.lti import bank_step, DiscretizationCache
 from washout_ros.core.perception import (
     head_body_rates,
@@ -384,7 +384,7 @@ def _particles(wb, f, w, index, dt_s, t_s, joints, limits, neutral, hb, heads, h
     the tilt coordination (``tuning.tilt_rate``: its change between samples over ``t_s``'s
     intervals), the share of samples the limits cut, then per head mse_f, mse_w, corr_f and
     false_f, the share of time with a false cue of specific force on any axis
-    (``fidelity.FidelityAccumulator``'s test: against what a platform standing still gives
+    (``fidelity.false_cue``, the accumulator's test: against what a platform standing still gives
     at each sample, ``still_f`` (H, N, 3), with the perception ``thresholds`` (3,)). Without
     ``angular``, ``hb`` and ``vb`` hold only the specific-force blocks and mse_w is NaN.
     """
@@ -524,11 +524,9 @@ def _particles(wb, f, w, index, dt_s, t_s, joints, limits, neutral, hb, heads, h
             for i in range(3):
                 va = veh_f[h, k, i]
                 ma = veh_stats[h, i]
-                # a false cue: felt beyond the threshold, against the vehicle's or beyond it
-                # by more than the threshold (fidelity.FidelityAccumulator.update)
+                # deviations from standing still, for the false-cue test
                 dev_a = va - still_f[h, k, i]
                 thr = thresholds[i]
-                beyond = abs(dev_a) + thr
                 for q in range(n_p):
                     e = va - y_v[i, q]
                     sq_f[h, q] += wk * e * e
@@ -536,9 +534,7 @@ def _particles(wb, f, w, index, dt_s, t_s, joints, limits, neutral, hb, heads, h
                     cov[h, q] += (va - ma) * db
                     sum_b[h, i, q] += db
                     sum_bb[h, q] += db * db
-                    dev_b = y_v[i, q] - still_f[h, k, i]
-                    mag_b = abs(dev_b)
-                    if mag_b > thr and (dev_a * dev_b < 0.0 or mag_b > beyond):
+                    if false_cue_compiled(dev_a, y_v[i, q] - still_f[h, k, i], thr):
                         hit[q] = 1.0
                 if angular:
                     vw = veh_w[h, k, i]
