@@ -84,13 +84,13 @@ of ``ss_run`` on them, checked bit for bit in the tests), and the metrics. With
 ``angular_weight`` 0 (the default) the simulator's body rates and semicircular canals feed
 nothing and are left out.
 
-Measured by ``bench/fitness_throughput.py`` against the landed code of the previous version,
-which precomputed the washout's linear responses in ``r_w`` and re-coded its non-linear steps
-here: the position-only fitness runs 5-10 % slower (each particle costs the same; a call
-costs 0.6-0.7 ms more: the channels this one runs per sample instead of reading them off a
-table, and the reference counts of the arrays each sample unpacks), and the co-tuning of the
-filter 30 times faster than one ``simulate()`` per candidate, which it needed before (README,
-*Speed*).
+Measured alternating in one process (``bench/fitness_alternating.py``) against the landed code
+of the previous version, which precomputed the washout's linear responses in ``r_w`` and
+re-coded its non-linear steps here: the position-only fitness runs 3-6 % slower at 100 Hz
+and as fast at 1 kHz (each particle costs the same; a call costs more: the washout's fixed
+cost per sample, where the mirror read its linear part off a table), and the co-tuning of
+the filter 30 times faster than one ``simulate()`` per candidate, which it needed before
+(README, *Speed*).
 """
 
 from dataclasses import dataclass, field, fields, replace
